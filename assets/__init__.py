@@ -1,0 +1,1 @@
+"""Model files (MJCF) shipped with npcskills; installed as ``npcskills.assets``."""

@@ -1,0 +1,1 @@
+"""Export backends (installed as ``npcskills.exporters``); the ONNX backend comes later."""

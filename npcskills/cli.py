@@ -1,0 +1,95 @@
+"""The ``npcskills`` command line.
+
+User mistakes (:class:`~npcskills.errors.UserError`) print one line, ``error: ...``, and
+exit with status 2; click's own usage errors also exit 2. Heavy modules are imported inside
+the commands, so ``npcskills --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from npcskills import __version__
+from npcskills.errors import UserError
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="npcskills")
+def cli() -> None:
+    """Learn distinct NPC skills offline from recorded expert play."""
+
+
+@cli.command("envs")
+def envs_command() -> None:
+    """List the characters with their observation features and actions."""
+    from npcskills import envs
+    from npcskills.behaviours import behaviour_names
+
+    for name in envs.CHARACTER_NAMES:
+        cls = envs.character_class(name)
+        click.echo(
+            f"{name} ({envs.env_id(name)}): {len(cls.observation_names)} observation features, "
+            f"{len(cls.action_names)} actions, control dt {cls.control_dt:g} s, "
+            f"task metric {cls.task_metric_name}"
+        )
+        click.echo(f"  observations: {', '.join(cls.observation_names)}")
+        click.echo(f"  actions:      {', '.join(cls.action_names)}")
+        click.echo(f"  behaviours:   {', '.join(behaviour_names(name))}")
+
+
+@cli.command("collect")
+@click.argument("env")
+@click.option("-o", "--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Output file: .npz for a dataset; .npz or .csv with --state-only.")
+@click.option("--behaviour", default="mixed", show_default=True,
+              help="expert, a style name, random, or mixed (see `npcskills envs`).")
+@click.option("--episodes", default=100, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--state-only", is_flag=True, help="Write expert traces (states only), not a dataset.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def collect_command(
+    env: str, out: Path, behaviour: str, episodes: int, seed: int, state_only: bool, quiet: bool
+) -> None:
+    """Run a scripted behaviour in ENV and write what it did."""
+    from npcskills.data.collect import collect, dataset_to_traces
+    from npcskills.envs import character_class
+    from npcskills.fileio import ensure_writable
+
+    character_class(env)
+    suffix = out.suffix.lower()
+    allowed = (".npz", ".csv") if state_only else (".npz",)
+    if suffix not in allowed:
+        raise UserError(f"{out}: the output must end in {' or '.join(allowed)}")
+    ensure_writable(out)
+    dataset, summary = collect(env, behaviour, episodes, seed, progress=not quiet)
+    if state_only:
+        dataset_to_traces(dataset).save(out)
+    else:
+        dataset.save(out)
+    click.echo(summary.line())
+    click.echo(f"wrote {out}")
+
+
+def main() -> None:
+    """Console entry point: UserError -> one line on stderr, exit 2."""
+    try:
+        cli.main(standalone_mode=False)
+    except UserError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        sys.exit(130)
+    except click.UsageError as exc:
+        command = exc.ctx.command_path if exc.ctx else "npcskills"
+        click.echo(f"error: {exc.format_message()} (see '{command} --help')", err=True)
+        sys.exit(2)
+    except click.ClickException as exc:
+        click.echo(f"error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        sys.exit(130)
