@@ -42,13 +42,25 @@ def envs_command() -> None:
 
 @cli.command("collect")
 @click.argument("env")
-@click.option("-o", "--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Output file: .npz for a dataset; .npz or .csv with --state-only.")
-@click.option("--behaviour", default="mixed", show_default=True,
-              help="expert, a style name, random, or mixed (see `npcskills envs`).")
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output file: .npz for a dataset; .npz or .csv with --state-only.",
+)
+@click.option(
+    "--behaviour",
+    default="mixed",
+    show_default=True,
+    help="expert, a style name, random, or mixed (see `npcskills envs`).",
+)
 @click.option("--episodes", default=100, show_default=True, type=int)
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--state-only", is_flag=True, help="Write expert traces (states only), not a dataset.")
+@click.option(
+    "--state-only", is_flag=True, help="Write expert traces (states only), not a dataset."
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def collect_command(
     env: str, out: Path, behaviour: str, episodes: int, seed: int, state_only: bool, quiet: bool

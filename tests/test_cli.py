@@ -25,7 +25,9 @@ def test_envs_lists_every_character_with_its_features(run_cli: Run) -> None:
 
 def test_collect_writes_a_dataset_and_summarises(run_cli: Run, tmp_path: Path) -> None:
     out_path = tmp_path / "sub" / "d.npz"
-    code, out, _ = run_cli("collect", "runner", "-o", str(out_path), "--episodes", "4", "--seed", "1", "--quiet")
+    code, out, _ = run_cli(
+        "collect", "runner", "-o", str(out_path), "--episodes", "4", "--seed", "1", "--quiet"
+    )
     assert code == 0
     dataset = OfflineDataset.load(out_path)
     assert dataset.num_episodes == 4 and dataset.metadata.behaviour == "mixed"
@@ -36,8 +38,18 @@ def test_collect_writes_a_dataset_and_summarises(run_cli: Run, tmp_path: Path) -
 
 def test_collect_state_only_writes_csv_traces(run_cli: Run, tmp_path: Path) -> None:
     out_path = tmp_path / "expert.csv"
-    code, _, _ = run_cli("collect", "runner", "-o", str(out_path), "--behaviour", "expert",
-                         "--episodes", "2", "--state-only", "--quiet")
+    code, _, _ = run_cli(
+        "collect",
+        "runner",
+        "-o",
+        str(out_path),
+        "--behaviour",
+        "expert",
+        "--episodes",
+        "2",
+        "--state-only",
+        "--quiet",
+    )
     assert code == 0
     traces = ExpertTraces.load(out_path)
     assert traces.num_episodes == 2 and traces.feature_names[:2] == ("x", "y")
@@ -47,7 +59,10 @@ def test_collect_state_only_writes_csv_traces(run_cli: Run, tmp_path: Path) -> N
     "args, expected",
     [
         (["collect", "dragon", "-o", "{tmp}/d.npz"], "unknown character 'dragon'"),
-        (["collect", "runner", "-o", "{tmp}/d.npz", "--behaviour", "zigzag"], "unknown behaviour 'zigzag'"),
+        (
+            ["collect", "runner", "-o", "{tmp}/d.npz", "--behaviour", "zigzag"],
+            "unknown behaviour 'zigzag'",
+        ),
         (["collect", "runner", "-o", "{tmp}/d.txt"], "must end in .npz"),
         (["collect", "runner", "-o", "{tmp}/d.npz", "--episodes", "0"], "at least 1"),
         (["collect", "runner", "-o", "{tmp}/d.npz", "--episodes", "many"], "not a valid integer"),
@@ -55,7 +70,9 @@ def test_collect_state_only_writes_csv_traces(run_cli: Run, tmp_path: Path) -> N
         (["collect", "runner", "-o", "{tmp}/file.npz/d.npz"], "cannot write here"),
     ],
 )
-def test_user_mistakes_exit_2_with_one_line(run_cli: Run, tmp_path: Path, args: list[str], expected: str) -> None:
+def test_user_mistakes_exit_2_with_one_line(
+    run_cli: Run, tmp_path: Path, args: list[str], expected: str
+) -> None:
     (tmp_path / "file.npz").write_text("a file, not a folder")
     code, out, err = run_cli(*[a.format(tmp=tmp_path) for a in args])
     assert code == 2
@@ -68,7 +85,9 @@ def test_installed_console_script_runs() -> None:
     """The entry point a user types, in a fresh interpreter (catches packaging mistakes)."""
     result = subprocess.run(
         [sys.executable, "-c", "from npcskills.cli import main; main()", "envs"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stderr
     assert "quadruped" in result.stdout

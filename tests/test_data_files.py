@@ -32,24 +32,45 @@ def _save_raw(path: Path, arrays: dict[str, Any], metadata: Any) -> Path:
     return path
 
 
-def test_dataset_round_trip_loads_without_pickle(runner_dataset: OfflineDataset, tmp_path: Path) -> None:
+def test_dataset_round_trip_loads_without_pickle(
+    runner_dataset: OfflineDataset, tmp_path: Path
+) -> None:
     path = tmp_path / "d.npz"
     runner_dataset.save(path)
     with np.load(path, allow_pickle=False) as raw:  # plain numpy, no pickle: D4RL keys
-        assert {"observations", "actions", "next_observations", "terminals", "timeouts", "metadata"} <= set(raw.files)
+        assert {
+            "observations",
+            "actions",
+            "next_observations",
+            "terminals",
+            "timeouts",
+            "metadata",
+        } <= set(raw.files)
         meta = json.loads(str(raw["metadata"]))
-    for key in ("env", "observation_names", "action_names", "action_low", "action_high",
-                "control_dt", "behaviour", "seed"):
+    for key in (
+        "env",
+        "observation_names",
+        "action_names",
+        "action_low",
+        "action_high",
+        "control_dt",
+        "behaviour",
+        "seed",
+    ):
         assert key in meta
     loaded = OfflineDataset.load(path)
     for key, value in _arrays(runner_dataset).items():
         np.testing.assert_array_equal(getattr(loaded, key), value)
     assert loaded.metadata == runner_dataset.metadata
     assert loaded.num_episodes == 12
-    np.testing.assert_array_equal(loaded.initial_observations, runner_dataset.observations[loaded.episode_starts])
+    np.testing.assert_array_equal(
+        loaded.initial_observations, runner_dataset.observations[loaded.episode_starts]
+    )
 
 
-def test_mixed_dataset_holds_a_small_unlabeled_share_of_expert_episodes(runner_dataset: OfflineDataset) -> None:
+def test_mixed_dataset_holds_a_small_unlabeled_share_of_expert_episodes(
+    runner_dataset: OfflineDataset,
+) -> None:
     labels = runner_dataset.metadata.extra["episode_behaviours"]
     assert len(labels) == 12
     assert 1 <= labels.count("expert") <= 2
@@ -57,9 +78,13 @@ def test_mixed_dataset_holds_a_small_unlabeled_share_of_expert_episodes(runner_d
     assert len(set(labels) - {"expert", "random"}) >= 3  # several styles
 
 
-def test_a_game_log_without_a_character_loads(runner_dataset: OfflineDataset, tmp_path: Path) -> None:
+def test_a_game_log_without_a_character_loads(
+    runner_dataset: OfflineDataset, tmp_path: Path
+) -> None:
     meta = runner_dataset.metadata.to_json() | {
-        "env": None, "observation_names": ["a", "b", "c", "d", "e", "f"], "behaviour": "players",
+        "env": None,
+        "observation_names": ["a", "b", "c", "d", "e", "f"],
+        "behaviour": "players",
         "seed": None,
     }
     arrays = _arrays(runner_dataset)
@@ -90,14 +115,19 @@ def _bad(runner_dataset: OfflineDataset, tmp_path: Path, change: Any) -> str:
         (lambda a, m: a.__setitem__("terminals", np.full(len(a["terminals"]), 2)), "terminals"),
         (lambda a, m: a["actions"].__setitem__((7, 1), 3.0), "row 7 column 'force_y'"),
         (lambda a, m: m.pop("control_dt"), "metadata is missing 'control_dt'"),
-        (lambda a, m: m.__setitem__("observation_names", ["x", "y", "vx", "vy", "gdx", "gdy"]),
-         "'gdx' is not a runner feature"),
+        (
+            lambda a, m: m.__setitem__("observation_names", ["x", "y", "vx", "vy", "gdx", "gdy"]),
+            "'gdx' is not a runner feature",
+        ),
         (lambda a, m: m.__setitem__("env", "dragon"), "'dragon' is not a character"),
         (lambda a, m: m.__setitem__("action_low", [1.0, 1.0]), "below action_high"),
         (lambda a, m: "{not json", "not valid JSON"),
         (lambda a, m: a["episode_ids"].__setitem__(slice(-3, None), 0), "episode 0 resumes"),
         (lambda a, m: a["terminals"].__setitem__(5, True), "row 5 ends an episode"),
-        (lambda a, m: a["next_observations"].__setitem__((10, 0), 1e3), "row 10: next_observations"),
+        (
+            lambda a, m: a["next_observations"].__setitem__((10, 0), 1e3),
+            "row 10: next_observations",
+        ),
         (lambda a, m: [a.__setitem__(k, v[:0]) for k, v in list(a.items())], "empty"),
     ],
 )
@@ -121,7 +151,9 @@ def test_pickled_or_broken_files_are_refused(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".npz", ".csv"])
-def test_traces_round_trip_exactly(runner_dataset: OfflineDataset, tmp_path: Path, suffix: str) -> None:
+def test_traces_round_trip_exactly(
+    runner_dataset: OfflineDataset, tmp_path: Path, suffix: str
+) -> None:
     traces = dataset_to_traces(runner_dataset)
     # every episode's states plus its last state: one more state than transitions per episode
     assert len(traces.observations) == runner_dataset.size + runner_dataset.num_episodes
@@ -176,8 +208,12 @@ def test_bad_csv_traces(tmp_path: Path, text: str, expected: str) -> None:
 
 def test_npz_traces_naming_a_character_must_use_its_features(tmp_path: Path) -> None:
     path = tmp_path / "t.npz"
-    np.savez(path, observations=np.zeros((3, 1), np.float32), episode_ids=np.zeros(3, np.int64),
-             metadata=np.array(json.dumps({"env": "runner", "observation_names": ["speed"]})))
+    np.savez(
+        path,
+        observations=np.zeros((3, 1), np.float32),
+        episode_ids=np.zeros(3, np.int64),
+        metadata=np.array(json.dumps({"env": "runner", "observation_names": ["speed"]})),
+    )
     with pytest.raises(UserError, match="'speed' is not a feature of runner"):
         ExpertTraces.load(path)
     with pytest.raises(UserError, match="must be .npz or .csv"):

@@ -33,7 +33,10 @@ def test_envs_module_registers_ids_without_loading_simulators() -> None:
         "print(sorted(k for k in gym.registry if k.startswith('npcskills')),"
         " 'mujoco' in sys.modules, 'pymunk' in sys.modules)"
     )
-    assert out == "['npcskills/Quadruped-v0', 'npcskills/Runner-v0', 'npcskills/Walker-v0'] False False"
+    assert (
+        out
+        == "['npcskills/Quadruped-v0', 'npcskills/Runner-v0', 'npcskills/Walker-v0'] False False"
+    )
 
 
 def test_exporters_and_assets_live_inside_the_package() -> None:

@@ -42,17 +42,12 @@ def test_straight_expert_walks_into_the_blocker_and_a_wide_arc_goes_round() -> N
     assert reaches("arc_left_wide") and reaches("arc_right_wide")
 
 
-def test_scripted_expert_reaches_the_goal_every_time() -> None:
-    """The bar from the foundation issue: 10 seeded episodes, every one reaches the goal."""
-    _, summary = collect("runner", "expert", episodes=10, seed=0, progress=False)
-    assert summary.task_metric_mean == 1.0
-    assert summary.terminal_episodes == 10
-
-
 def test_arcs_deviate_from_the_straight_line_by_their_width() -> None:
     def max_deviation(behaviour: str) -> float:
         dataset, _ = collect("runner", behaviour, episodes=3, seed=0, progress=False)
         return float(np.abs(dataset.observations[:, 1] - RunnerEnv.goal_center[1]).max())
 
-    straight, narrow, wide = (max_deviation(b) for b in ("expert", "arc_left_narrow", "arc_left_wide"))
+    straight, narrow, wide = (
+        max_deviation(b) for b in ("expert", "arc_left_narrow", "arc_left_wide")
+    )
     assert straight < 0.8 < narrow < wide

@@ -74,7 +74,8 @@ class RouteFollower:
         direction = target - pos
         desired = self._speed * direction / max(float(np.linalg.norm(direction)), 1e-6)
         force = self._env.drag * desired + 4.0 * (desired - vel)
-        return np.clip(force / self._env.max_force, -1.0, 1.0).astype(np.float32)
+        action: Action = np.clip(force / self._env.max_force, -1.0, 1.0).astype(np.float32)
+        return action
 
 
 def _route_behaviour(route: Route) -> BehaviourFactory:

@@ -8,6 +8,7 @@ The character modules themselves (and so pymunk and mujoco) load only when used.
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 import gymnasium as gym
 
@@ -40,7 +41,7 @@ def env_id(name: str) -> str:
     return f"npcskills/{name.capitalize()}-v0"
 
 
-def make(name: str, **kwargs: object) -> gym.Env:
+def make(name: str, **kwargs: Any) -> gym.Env:  # type: ignore[type-arg]
     """``gymnasium.make`` for a character by short name, time limit included."""
     character_class(name)  # a clear error for an unknown name
     return gym.make(env_id(name), disable_env_checker=True, **kwargs)

@@ -2,8 +2,8 @@
 
 A character is a ``gymnasium.Env`` whose observation features and actions have names.
 The names are part of the API: expert traces, datasets and exported policies refer to
-features by name, so renaming or reordering one is a breaking change (bump the version in the registered id,
-``npcskills.envs``).
+features by name, so renaming or reordering one is a breaking change (bump the version
+in the registered id, ``npcskills.envs``).
 
 Conventions (Gymnasium's, see ``gymnasium/envs/mujoco/hopper_v5.py``):
 - observations are float32 vectors in the order of ``observation_names``;
@@ -58,3 +58,11 @@ class CharacterEnv(gym.Env[Obs, Action]):
         """Column indices of ``names`` in the observation vector (KeyError if unknown)."""
         lookup = {n: i for i, n in enumerate(cls.observation_names)}
         return np.array([lookup[n] for n in names], dtype=np.int64)
+
+    def simulate(self, action: Action) -> None:
+        """Advance the physics by one control step under ``action``, and nothing else.
+
+        ``step`` is ``simulate`` plus building the observation, reward and info; the
+        throughput benchmark times ``simulate`` alone as the raw physics rate.
+        """
+        raise NotImplementedError

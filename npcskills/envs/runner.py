@@ -132,7 +132,7 @@ class RunnerEnv(CharacterEnv):
             "reward_progress": progress,
         }
 
-    def step(self, action: Action) -> tuple[Obs, float, bool, bool, dict[str, Any]]:
+    def simulate(self, action: Action) -> None:
         assert self._space is not None and self._body is not None, "call reset() first"
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         norm = math.hypot(a[0], a[1])
@@ -144,6 +144,9 @@ class RunnerEnv(CharacterEnv):
             vx, vy = body.velocity
             body.force = (fx - self.drag * vx, fy - self.drag * vy)
             self._space.step(dt)
+
+    def step(self, action: Action) -> tuple[Obs, float, bool, bool, dict[str, Any]]:
+        self.simulate(action)
         self._t += 1
         dist = self._goal_distance()
         progress, self._last_dist = self._last_dist - dist, dist

@@ -1,0 +1,86 @@
+"""Validation shared by the data files: each failure is one line naming file, field and row."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from npcskills.errors import UserError
+
+
+def float_matrix(where: str, field: str, value: Any, columns: Sequence[str]) -> NDArray[np.float32]:
+    """``value`` as a finite float32 matrix with one column per name in ``columns``."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        raise UserError(f"{where}: field '{field}' must hold numbers, not dtype {arr.dtype}")
+    if arr.ndim != 2:
+        raise UserError(
+            f"{where}: field '{field}' must be 2-D (rows, features), got shape {arr.shape}"
+        )
+    if arr.shape[1] != len(columns):
+        raise UserError(
+            f"{where}: field '{field}' has {arr.shape[1]} columns but the metadata names "
+            f"{len(columns)} features"
+        )
+    out = arr.astype(np.float32)
+    bad = ~np.isfinite(out)
+    if bad.any():
+        row, col = (int(i) for i in np.argwhere(bad)[0])
+        raise UserError(
+            f"{where}: field '{field}' row {row} column '{columns[col]}' is {arr[row, col]} "
+            f"({int(bad.any(axis=1).sum())} rows are not finite)"
+        )
+    return out
+
+
+def flag_vector(where: str, field: str, value: Any, length: int) -> NDArray[np.bool_]:
+    """``value`` as a boolean vector of ``length`` (accepts 0/1 numbers)."""
+    arr = np.asarray(value)
+    if arr.shape != (length,):
+        raise UserError(f"{where}: field '{field}' must have shape ({length},), got {arr.shape}")
+    if arr.dtype.kind not in "biuf" or not np.isin(arr, (0, 1)).all():
+        raise UserError(f"{where}: field '{field}' must hold only 0/1 or true/false")
+    return arr.astype(bool)
+
+
+def episode_vector(where: str, field: str, value: Any, length: int) -> NDArray[np.int64]:
+    """Integer episode ids, one per row, each episode's rows contiguous."""
+    arr = np.asarray(value)
+    if arr.shape != (length,):
+        raise UserError(f"{where}: field '{field}' must have shape ({length},), got {arr.shape}")
+    if arr.dtype.kind not in "iu" and not (arr.dtype.kind == "f" and np.all(arr == np.round(arr))):
+        raise UserError(f"{where}: field '{field}' must hold integer episode ids")
+    ids = arr.astype(np.int64)
+    starts = np.flatnonzero(np.diff(ids) != 0) + 1
+    block_ids = ids[np.concatenate([[0], starts])] if length else ids
+    if len(np.unique(block_ids)) != len(block_ids):
+        seen: set[int] = set()
+        for start, ep in zip(np.concatenate([[0], starts]), block_ids):
+            if int(ep) in seen:
+                raise UserError(
+                    f"{where}: field '{field}' row {int(start)}: episode {int(ep)} resumes after "
+                    "another episode (each episode's rows must be contiguous)"
+                )
+            seen.add(int(ep))
+    return ids
+
+
+def name_list(where: str, field: str, value: Any, expected_len: int | None = None) -> list[str]:
+    """A list of distinct, non-empty feature names."""
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise UserError(f"{where}: field '{field}' must be a list of non-empty strings")
+    dupes = sorted({v for v in value if value.count(v) > 1})
+    if dupes:
+        raise UserError(f"{where}: field '{field}' names {dupes[0]!r} more than once")
+    if expected_len is not None and len(value) != expected_len:
+        raise UserError(f"{where}: field '{field}' has {len(value)} names, expected {expected_len}")
+    return list(value)
+
+
+def require(where: str, mapping: dict[str, Any], keys: Sequence[str], what: str) -> None:
+    missing = [k for k in keys if k not in mapping]
+    if missing:
+        raise UserError(f"{where}: {what} is missing '{missing[0]}'")

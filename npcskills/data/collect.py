@@ -1,0 +1,190 @@
+"""Fill a dataset or expert traces by running a scripted behaviour in a character.
+
+Seeding: episode ``i`` of a collection with seed ``s`` takes its environment seed and its
+controller's generator from ``SeedSequence([s, i])``, so an episode does not depend on how
+many episodes are collected; a ``mixed`` collection draws its per-episode behaviours from
+a generator of its own, seeded by ``s`` too.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import npcskills
+from npcskills import envs
+from npcskills.behaviours import MIXED, behaviour_factory, behaviour_names, mixed_episode_behaviours
+from npcskills.data.dataset import DatasetMetadata, OfflineDataset
+from npcskills.data.traces import ExpertTraces
+from npcskills.envs.base import CharacterEnv
+from npcskills.errors import UserError
+
+
+@dataclass(frozen=True)
+class CollectionSummary:
+    character: str
+    behaviour: str
+    episodes: int
+    transitions: int
+    seconds: float
+    task_metric_name: str
+    task_metric_mean: float
+    terminal_meaning: str
+    terminal_episodes: int
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.transitions / max(self.seconds, 1e-9)
+
+    def line(self) -> str:
+        return (
+            f"{self.character}/{self.behaviour}: {self.episodes} episodes, "
+            f"{self.transitions} transitions, {self.steps_per_second:,.0f} steps/s, "
+            f"mean {self.task_metric_name} {self.task_metric_mean:.3f}, "
+            f"{self.terminal_episodes} episodes ended by {self.terminal_meaning}"
+        )
+
+
+def episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
+    """Environment seed and controller generator of one episode."""
+    env_seed, controller_seed = np.random.SeedSequence([seed, episode]).generate_state(2)
+    return int(env_seed), np.random.default_rng(int(controller_seed))
+
+
+def collect(
+    character: str,
+    behaviour: str = MIXED,
+    episodes: int = 100,
+    seed: int = 0,
+    progress: bool = True,
+) -> tuple[OfflineDataset, CollectionSummary]:
+    """Run ``episodes`` episodes of ``behaviour`` and return them as a dataset."""
+    if episodes < 1:
+        raise UserError(f"--episodes must be at least 1, got {episodes}")
+    if seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {seed}")
+    if behaviour not in behaviour_names(character):
+        behaviour_factory(character, behaviour)  # raises the readable error
+    if behaviour == MIXED:
+        mixing = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        labels = mixed_episode_behaviours(character, episodes, mixing)
+    else:
+        labels = [behaviour] * episodes
+    env = envs.make(character)
+    cls = envs.character_class(character)
+    character_env = env.unwrapped
+    assert isinstance(character_env, CharacterEnv)
+    obs_rows: list[np.ndarray] = []
+    act_rows: list[np.ndarray] = []
+    next_rows: list[np.ndarray] = []
+    terminals: list[bool] = []
+    timeouts: list[bool] = []
+    episode_ids: list[int] = []
+    metrics: list[float] = []
+    terminal_episodes = 0
+    start = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=episodes,
+        unit="ep",
+        desc=f"collect {character}/{behaviour}",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    try:
+        for episode, label in enumerate(labels):
+            env_seed, rng = episode_seeds(seed, episode)
+            obs, _ = env.reset(seed=env_seed)
+            controller = behaviour_factory(character, label)(character_env, rng)
+            length = 0
+            while True:
+                action = controller.act(obs)
+                next_obs, _, terminated, truncated, info = env.step(action)
+                obs_rows.append(obs)
+                act_rows.append(action)
+                next_rows.append(next_obs)
+                terminals.append(terminated)
+                timeouts.append(truncated and not terminated)
+                length += 1
+                obs = next_obs
+                if terminated or truncated:
+                    break
+            episode_ids.extend([episode] * length)
+            metrics.append(float(info["task_metric"]))
+            terminal_episodes += int(terminated)
+            bar.update(1)
+            bar.set_postfix(steps=len(obs_rows), refresh=False)
+    finally:
+        bar.close()
+        env.close()
+    seconds = time.perf_counter() - start
+    metadata = DatasetMetadata(
+        env=character,
+        observation_names=cls.observation_names,
+        action_names=cls.action_names,
+        action_low=(-1.0,) * len(cls.action_names),
+        action_high=(1.0,) * len(cls.action_names),
+        control_dt=cls.control_dt,
+        behaviour=behaviour,
+        seed=seed,
+        extra={
+            "env_id": envs.env_id(character),
+            "episodes": episodes,
+            "episode_behaviours": labels,
+            "task_metric_name": cls.task_metric_name,
+            "npcskills_version": npcskills.__version__,
+        },
+    )
+    dataset = OfflineDataset.from_arrays(
+        {
+            "observations": np.stack(obs_rows),
+            "actions": np.stack(act_rows),
+            "next_observations": np.stack(next_rows),
+            "terminals": np.array(terminals),
+            "timeouts": np.array(timeouts),
+            "episode_ids": np.array(episode_ids, dtype=np.int64),
+        },
+        metadata,
+        where=f"collected {character}/{behaviour}",
+    )
+    summary = CollectionSummary(
+        character=character,
+        behaviour=behaviour,
+        episodes=episodes,
+        transitions=dataset.size,
+        seconds=seconds,
+        task_metric_name=cls.task_metric_name,
+        task_metric_mean=float(np.mean(metrics)),
+        terminal_meaning=cls.terminal_meaning,
+        terminal_episodes=terminal_episodes,
+    )
+    return dataset, summary
+
+
+def dataset_to_traces(dataset: OfflineDataset) -> ExpertTraces:
+    """The states a dataset visits, per episode, including each episode's last state."""
+    last = np.append(dataset.episode_ids[1:] != dataset.episode_ids[:-1], True)
+    # every observation, plus the final next_observation after each episode's last row
+    order = np.argsort(np.concatenate([np.arange(dataset.size), np.flatnonzero(last) + 0.5]))
+    states = np.concatenate([dataset.observations, dataset.next_observations[last]])[order]
+    ids = np.concatenate([dataset.episode_ids, dataset.episode_ids[last]])[order]
+    meta = dataset.metadata
+    return ExpertTraces.from_arrays(
+        states,
+        meta.observation_names,
+        ids,
+        {
+            "env": meta.env,
+            "env_id": meta.extra.get("env_id"),
+            "control_dt": meta.control_dt,
+            "behaviour": meta.behaviour,
+            "seed": meta.seed,
+            "npcskills_version": npcskills.__version__,
+        },
+        where="traces",
+    )

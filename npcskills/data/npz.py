@@ -1,0 +1,48 @@
+"""Reading and writing ``.npz`` files without pickle.
+
+Metadata travels as a JSON string in the ``metadata`` key, so ``np.load(path,
+allow_pickle=False)`` reads every file npcskills writes, and a file that would need pickle
+(object arrays) is refused instead of executed.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from npcskills.errors import UserError
+from npcskills.fileio import atomic_write_with
+
+
+def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays of an ``.npz`` file and its parsed ``metadata`` JSON."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {key: npz[key] for key in npz.files}
+    except ValueError as exc:  # object arrays need pickle, which we never allow
+        raise UserError(f"{path}: cannot read without pickle ({exc})") from None
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise UserError(f"{path}: not a readable .npz file ({exc})") from None
+    if "metadata" not in arrays:
+        raise UserError(f"{path}: missing key 'metadata' (a JSON string)")
+    raw = arrays.pop("metadata")
+    try:
+        metadata = json.loads(str(raw[()]) if raw.ndim == 0 else str(raw))
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: field 'metadata' is not valid JSON ({exc})") from None
+    if not isinstance(metadata, dict):
+        raise UserError(f"{path}: field 'metadata' must be a JSON object")
+    return arrays, metadata
+
+
+def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+    """Write ``arrays`` plus ``metadata`` (as JSON) to ``path``, atomically, compressed."""
+    payload: dict[str, Any] = dict(arrays, metadata=np.array(json.dumps(metadata, sort_keys=True)))
+    atomic_write_with(path, lambda f: np.savez_compressed(f, **payload))
