@@ -10,7 +10,7 @@ of ALGORITHM.md needs it. Observations do not show obstacles (neither did the ex
 Features: ``x, y`` (m, arena frame, origin at the lower-left corner), ``vx, vy`` (m/s),
 ``goal_dx, goal_dy`` (goal centre minus position, m).
 The episode terminates when the character's centre enters the goal disc; the task metric
-is ``goal_reached`` (0 or 1), with the time it took in ``info["time_to_goal"]`` (NaN until
+is ``goal_reached`` (0 or 1), with the time it took in ``info["time_to_goal"]`` (inf until
 then). The reward is the progress towards the goal (m) plus 1 on arrival.
 """
 
@@ -75,7 +75,7 @@ class RunnerEnv(CharacterEnv):
         self._space: pymunk.Space | None = None
         self._body: pymunk.Body | None = None
         self._t = 0
-        self._time_to_goal = math.nan
+        self._time_to_goal = math.inf
         self._last_dist = 0.0
 
     # -- simulation -------------------------------------------------------------------------
@@ -119,12 +119,12 @@ class RunnerEnv(CharacterEnv):
         offset = self.np_random.uniform(-1.0, 1.0, 2) * np.array(self.start_half_extent)
         self._build_space(self.start_center[0] + offset[0], self.start_center[1] + offset[1])
         self._t = 0
-        self._time_to_goal = math.nan
+        self._time_to_goal = math.inf
         self._last_dist = self._goal_distance()
         return self._obs(), self._info(0.0)
 
     def _info(self, progress: float) -> dict[str, Any]:
-        reached = not math.isnan(self._time_to_goal)
+        reached = math.isfinite(self._time_to_goal)
         return {
             "task_metric": float(reached),
             "goal_reached": reached,
