@@ -85,6 +85,54 @@ def collect_command(
     click.echo(f"wrote {out}")
 
 
+@cli.command("train")
+@click.argument("config", required=False, type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Run directory (default: runs/<character>-<algorithm>-<time>).",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a config key (dotted for nested keys); repeatable.",
+)
+@click.option(
+    "--resume",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Continue the run in this directory from its last checkpoint.",
+)
+@click.option("--quiet", is_flag=True, help="No progress bar or log lines on stderr.")
+def train_command(
+    config: Path | None,
+    out: Path | None,
+    overrides: tuple[str, ...],
+    resume: Path | None,
+    quiet: bool,
+) -> None:
+    """Learn the skills described by CONFIG (a YAML file)."""
+    from npcskills.train.run import Diverged, Interrupted, skills_table, train
+
+    try:
+        result = train(config, overrides, out=out, resume=resume, quiet=quiet)
+    except Interrupted as exc:
+        click.echo(str(exc), err=True)
+        sys.exit(130)
+    except Diverged as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    summary = result.summary
+    click.echo(f"run directory: {result.run_dir}")
+    click.echo(
+        f"{summary['algorithm']} on {summary['env']}: {summary['skills']} skills, epsilon "
+        f"{summary['epsilon']:g}, ratio L1 pairwise {summary['ratio_l1_pairwise']:.3f}, "
+        f"{summary['wall_seconds']:.0f} s"
+    )
+    click.echo(skills_table(summary))
+
+
 def main() -> None:
     """Console entry point: UserError -> one line on stderr, exit 2."""
     try:
@@ -105,3 +153,7 @@ def main() -> None:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

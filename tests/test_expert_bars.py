@@ -26,7 +26,7 @@ def test_legged_expert_walks_fast_enough_without_falling(
     speed = float(dataset.observations[:, column].mean())
     falls = int(dataset.terminals.sum())
     print(f"{character}: mean {feature} {speed:.3f} m/s, {falls} falls in 10 episodes")
-    assert falls == summary.terminal_episodes <= max_falls
+    assert falls == summary.falls <= max_falls
     assert speed >= min_speed
     # the task metric (distance over time) agrees with the velocity feature
     assert summary.task_metric_mean == pytest.approx(speed, rel=0.15)
@@ -34,7 +34,7 @@ def test_legged_expert_walks_fast_enough_without_falling(
 
 def test_runner_expert_reaches_the_goal_every_time() -> None:
     _, summary = collect("runner", "expert", episodes=10, seed=0, progress=False)
-    assert summary.task_metric_mean == 1.0 and summary.terminal_episodes == 10
+    assert summary.task_metric_mean == 1.0 and summary.falls == 0
 
 
 @pytest.mark.parametrize("character", ["walker", "quadruped"])

@@ -35,11 +35,20 @@ def test_straight_expert_walks_into_the_blocker_and_a_wide_arc_goes_round() -> N
         controller = behaviour_factory("runner", behaviour)(env.unwrapped, np.random.default_rng(0))
         while True:
             obs, _, term, trunc, info = env.step(controller.act(obs))
-            if term or trunc:
+            assert not term  # the runner has no failure
+            if trunc:
                 return bool(info["goal_reached"])
 
     assert not reaches("expert")
     assert reaches("arc_left_wide") and reaches("arc_right_wide")
+
+
+def test_a_character_that_arrives_waits_at_the_goal() -> None:
+    dataset, summary = collect("runner", "expert", episodes=1, seed=0, progress=False)
+    assert summary.task_metric_mean == 1.0 and not dataset.terminals.any()
+    assert dataset.timeouts[-1] and dataset.size == 200
+    last = dataset.observations[-20:]
+    assert np.all(np.hypot(last[:, 4], last[:, 5]) < RunnerEnv.goal_radius)
 
 
 def test_arcs_deviate_from_the_straight_line_by_their_width() -> None:

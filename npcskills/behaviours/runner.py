@@ -69,10 +69,13 @@ class RouteFollower:
         if self._route.wander > 0.0:  # Ornstein-Uhlenbeck lateral offset, ~1 s correlation
             self._offset += -0.05 * self._offset + self._route.wander * 0.3 * self._rng.normal()
         target = self._points[ahead] + self._offset * self._normals[ahead]
+        goal = np.asarray(self._env.goal_center)
         if ahead == len(self._points) - 1:
-            target = np.asarray(self._env.goal_center)
+            target = goal
         direction = target - pos
-        desired = self._speed * direction / max(float(np.linalg.norm(direction)), 1e-6)
+        # arrive: slow down within 1 m of the goal and wait there
+        speed = self._speed * min(1.0, float(np.linalg.norm(goal - pos)))
+        desired = speed * direction / max(float(np.linalg.norm(direction)), 1e-6)
         force = self._env.drag * desired + 4.0 * (desired - vel)
         action: Action = np.clip(force / self._env.max_force, -1.0, 1.0).astype(np.float32)
         return action

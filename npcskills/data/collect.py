@@ -32,8 +32,8 @@ class CollectionSummary:
     seconds: float
     task_metric_name: str
     task_metric_mean: float
-    terminal_meaning: str
-    terminal_episodes: int
+    falls: int
+    """Episodes that ended in a terminal state (a fall)."""
 
     @property
     def steps_per_second(self) -> float:
@@ -44,7 +44,7 @@ class CollectionSummary:
             f"{self.character}/{self.behaviour}: {self.episodes} episodes, "
             f"{self.transitions} transitions, {self.steps_per_second:,.0f} steps/s, "
             f"mean {self.task_metric_name} {self.task_metric_mean:.3f}, "
-            f"{self.terminal_episodes} episodes ended by {self.terminal_meaning}"
+            f"{self.falls} falls (terminal episodes)"
         )
 
 
@@ -84,7 +84,7 @@ def collect(
     timeouts: list[bool] = []
     episode_ids: list[int] = []
     metrics: list[float] = []
-    terminal_episodes = 0
+    falls = 0
     start = time.perf_counter()
     from tqdm import tqdm
 
@@ -116,7 +116,7 @@ def collect(
                     break
             episode_ids.extend([episode] * length)
             metrics.append(float(info["task_metric"]))
-            terminal_episodes += int(terminated)
+            falls += int(terminated)
             bar.update(1)
             bar.set_postfix(steps=len(obs_rows), refresh=False)
     finally:
@@ -160,8 +160,7 @@ def collect(
         seconds=seconds,
         task_metric_name=cls.task_metric_name,
         task_metric_mean=float(np.mean(metrics)),
-        terminal_meaning=cls.terminal_meaning,
-        terminal_episodes=terminal_episodes,
+        falls=falls,
     )
     return dataset, summary
 

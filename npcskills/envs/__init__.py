@@ -22,7 +22,7 @@ _ENTRY_POINTS: dict[str, str] = {
     "quadruped": "npcskills.envs.quadruped:QuadrupedEnv",
 }
 # Time limits, kept here so that registration needs no import of the character modules.
-_MAX_EPISODE_STEPS: dict[str, int] = {"runner": 300, "walker": 500, "quadruped": 500}
+_MAX_EPISODE_STEPS: dict[str, int] = {"runner": 200, "walker": 500, "quadruped": 500}
 
 CHARACTER_NAMES: tuple[str, ...] = tuple(_ENTRY_POINTS)
 

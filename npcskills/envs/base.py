@@ -8,7 +8,7 @@ in the registered id, ``npcskills.envs``).
 Conventions (Gymnasium's, see ``gymnasium/envs/mujoco/hopper_v5.py``):
 - observations are float32 vectors in the order of ``observation_names``;
 - actions are float32 vectors in [-1, 1], in the order of ``action_names``;
-- ``terminated`` means failure (a fall) or, for the runner, the goal reached;
+- ``terminated`` means failure (a fall); the runner has none and never terminates;
   the time limit is Gymnasium's ``TimeLimit`` wrapper, so it shows as ``truncated``;
 - randomness comes only from ``self.np_random``;
 - ``info["task_metric"]`` holds the character's task metric for the episode so far
@@ -37,8 +37,6 @@ class CharacterEnv(gym.Env[Obs, Action]):
     control_dt: ClassVar[float]
     """Seconds of simulated time per ``step``."""
     task_metric_name: ClassVar[str]
-    terminal_meaning: ClassVar[str] = "fall"
-    """What ``terminated`` means for this character: ``fall`` or ``goal`` (the runner)."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
 

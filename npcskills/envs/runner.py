@@ -9,9 +9,16 @@ of ALGORITHM.md needs it. Observations do not show obstacles (neither did the ex
 
 Features: ``x, y`` (m, arena frame, origin at the lower-left corner), ``vx, vy`` (m/s),
 ``goal_dx, goal_dy`` (goal centre minus position, m).
-The episode terminates when the character's centre enters the goal disc; the task metric
-is ``goal_reached`` (0 or 1), with the time it took in ``info["time_to_goal"]`` (inf until
-then). The reward is the progress towards the goal (m) plus 1 on arrival.
+The runner has no failure, so it never terminates: an episode ends by the time limit (as
+truncation), and a character that has reached the goal may stay there. The task metric is
+``goal_reached`` (0 or 1: its centre has entered the goal disc at some point), with the time
+it first did in ``info["time_to_goal"]`` (inf until then). The reward is the progress
+towards the goal (m) plus 1 on first arrival.
+
+Why not terminate at the goal: a terminal cuts an episode's discounted occupancy short, and
+the DICE ratios (ALGORITHM.md) then move weight from goal-reaching episodes to the endless
+random ones: measured, the expert ratio of random play rose from 0.4 to 1.6 as training went
+on. A game's NPC that reaches its goal also waits there rather than vanishing.
 """
 
 from __future__ import annotations
@@ -36,7 +43,6 @@ class RunnerEnv(CharacterEnv):
     action_names = ("force_x", "force_y")
     control_dt = 0.05
     task_metric_name = "goal_reached"
-    terminal_meaning = "goal"
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     arena_size = (12.0, 8.0)
@@ -150,11 +156,11 @@ class RunnerEnv(CharacterEnv):
         self._t += 1
         dist = self._goal_distance()
         progress, self._last_dist = self._last_dist - dist, dist
-        terminated = dist < self.goal_radius
-        if terminated:
+        arrived = dist < self.goal_radius and not math.isfinite(self._time_to_goal)
+        if arrived:
             self._time_to_goal = self._t * self.control_dt
-        reward = progress + (1.0 if terminated else 0.0)
-        return self._obs(), float(reward), terminated, False, self._info(progress)
+        reward = progress + (1.0 if arrived else 0.0)
+        return self._obs(), float(reward), False, False, self._info(progress)
 
     # -- pictures ---------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:  # type: ignore[override]

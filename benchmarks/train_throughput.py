@@ -1,0 +1,139 @@
+"""Trainer speed: batched skill ensembles against a per-skill Python loop of the same math.
+
+Both variants take KL-dual value steps (Phase 1) and weighted behaviour-cloning steps on the
+runner's demo data, with |Z| skills, hidden 256x256 and batch 512 (the published settings),
+one torch thread. "batched" is ``SkillTrainer``'s own step; "loop" keeps one single-member
+network and optimizer per skill and steps them one after another. Each figure is the median
+of ``--repeats`` timed blocks. Then, unless ``--skip-demos``, every demo config is trained
+end to end (data collection included unless cached) and its wall time reported.
+
+    python benchmarks/train_throughput.py [--skills 5] [--steps 100] [--skip-demos]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from npcskills.train import dice  # noqa: E402
+from npcskills.train.config import load_config  # noqa: E402
+from npcskills.train.data import prepare  # noqa: E402
+from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies  # noqa: E402
+from npcskills.train.trainer import SkillTrainer  # noqa: E402
+
+DEMOS = Path(__file__).resolve().parent.parent / "demos"
+
+
+def _time(fn: object, steps: int, repeats: int) -> float:
+    """Median steps per second of ``fn`` over ``repeats`` blocks of ``steps`` calls."""
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(steps):
+            fn()  # type: ignore[operator]
+        rates.append(steps / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def measure(skills: int, steps: int, repeats: int) -> dict[str, object]:
+    config = load_config(DEMOS / "runner.yaml", [f"skills={skills}", "hidden=[256, 256]"])
+    torch.set_num_threads(1)
+    data = prepare(config, [])
+    trainer = SkillTrainer(config, data)
+    reward = torch.randn(skills, trainer.n) * 0.1  # [Z, N]; the values do not matter here
+    d, a = trainer.obs.shape[1], trainer.unit_actions.shape[1]
+
+    def batched_value() -> None:
+        trainer._dual_step("values", trainer.values, reward)
+
+    def batched_policy() -> None:
+        trainer._policy_step()
+
+    loop_values = [EnsembleMLP(1, d, config.hidden, 1) for _ in range(skills)]
+    loop_policies = [TanhGaussianPolicies(1, d, a, config.hidden) for _ in range(skills)]
+    value_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_values]
+    policy_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_policies]
+
+    def loop_value() -> None:
+        for z in range(skills):  # the same math as SkillTrainer._dual_step, one skill at a time
+            idx = trainer._indices(1, trainer.n)
+            e = dice.advantages(
+                torch.gather(reward[z : z + 1], 1, idx),
+                loop_values[z](trainer.obs[idx])[..., 0],
+                loop_values[z](trainer.next_obs[idx])[..., 0],
+                trainer.not_done[idx],
+                config.gamma,
+            )
+            initial = loop_values[z](trainer._initial_states(1))[..., 0]
+            loss = dice.kl_dual_loss(e, initial, config.gamma).sum()
+            value_opts[z].zero_grad()
+            loss.backward()
+            value_opts[z].step()
+
+    def loop_policy() -> None:
+        for z in range(skills):
+            idx = trainer._indices(1, trainer.n)
+            weights = torch.gather(trainer.log_eta[z : z + 1], 1, idx).exp()
+            loss = -(
+                weights * loop_policies[z].log_prob(trainer.obs[idx], trainer.unit_actions[idx])
+            ).mean()
+            policy_opts[z].zero_grad()
+            loss.backward()
+            policy_opts[z].step()
+
+    for fn in (batched_value, loop_value, batched_policy, loop_policy):  # warm up
+        fn()
+    result: dict[str, object] = {
+        "skills": skills,
+        "hidden": config.hidden,
+        "batch": config.batch_size,
+    }
+    for name, batched, loop in (
+        ("value", batched_value, loop_value),
+        ("policy", batched_policy, loop_policy),
+    ):
+        fast, slow = _time(batched, steps, repeats), _time(loop, steps, repeats)
+        result[f"{name}_batched_steps_per_s"] = round(fast, 1)
+        result[f"{name}_loop_steps_per_s"] = round(slow, 1)
+        result[f"{name}_speedup"] = round(fast / slow, 2)
+    return result
+
+
+def demo_wall_times() -> dict[str, float]:
+    from npcskills.train.run import train
+
+    times = {}
+    with tempfile.TemporaryDirectory() as out:
+        for config in sorted(DEMOS.glob("*.yaml")):
+            start = time.perf_counter()
+            train(config, out=Path(out) / config.stem, quiet=True)
+            times[config.stem] = round(time.perf_counter() - start, 1)
+    return times
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skills", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--skip-demos", action="store_true")
+    args = parser.parse_args()
+    report: dict[str, object] = {"benchmark": "train_throughput", "threads": 1}
+    report["steps"] = measure(args.skills, args.steps, args.repeats)
+    if not args.skip_demos:
+        report["demo_wall_seconds"] = demo_wall_times()
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""Run a policy in its character's simulator: the one rollout loop that evaluation, the
+headless demos and the benchmarks share. numpy only (no torch), so a torch policy, an ONNX
+session or a scripted controller can all drive it.
+
+A policy here is ``act(obs) -> actions`` on a batch: observations ``(B, D)`` float32 in, actions
+``(B, A)`` in the character's action units out. Episodes of one call run side by side
+(one environment each), so the policy sees one batch per control step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from npcskills.data.collect import episode_seeds
+from npcskills.envs.base import CharacterEnv
+
+BatchPolicy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
+
+
+@dataclass
+class Episode:
+    """One rollout; ``observations`` holds every visited state, the last one included."""
+
+    observations: NDArray[np.float32]  # (T + 1, D)
+    actions: NDArray[np.float32]  # (T, A)
+    task_metric: float
+    fell: bool
+    info: dict[str, Any]  # the last step's info
+    frames: list[NDArray[np.uint8]] = field(default_factory=list)  # (H, W, 3) each
+
+    @property
+    def length(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def run_episodes(
+    character: str,
+    policy: BatchPolicy,
+    episodes: int,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+    render: bool = False,
+    frame_every: int = 1,
+    max_frames: int | None = None,
+) -> list[Episode]:
+    """``episodes`` rollouts of ``policy`` from the character's initial-state distribution.
+
+    Episode ``i`` resets with the same seed as episode ``i`` of a collection with ``seed``
+    (``npcskills.data.collect.episode_seeds``), so two policies evaluated with one seed start
+    from the same states. With ``render``, every ``frame_every``-th frame is kept (at most
+    ``max_frames`` per episode).
+    """
+    from npcskills import envs
+
+    kwargs = dict(env_kwargs or {})
+    if render:
+        kwargs["render_mode"] = "rgb_array"
+    pool = [envs.make(character, **kwargs) for _ in range(episodes)]
+    try:
+        obs = np.stack([env.reset(seed=episode_seeds(seed, i)[0])[0] for i, env in enumerate(pool)])
+        states: list[list[NDArray[np.float32]]] = [[o] for o in obs]
+        acts: list[list[NDArray[np.float32]]] = [[] for _ in pool]
+        frames: list[list[NDArray[np.uint8]]] = [[] for _ in pool]
+        infos: list[dict[str, Any]] = [{} for _ in pool]
+        fell = [False] * episodes
+        live = list(range(episodes))
+        step = 0
+        while live:
+            if render and step % frame_every == 0:
+                for i in live:
+                    if max_frames is None or len(frames[i]) < max_frames:
+                        frames[i].append(np.asarray(pool[i].render(), dtype=np.uint8))
+            batch = np.stack([states[i][-1] for i in live]).astype(np.float32)
+            actions = np.asarray(policy(batch), dtype=np.float32)
+            still: list[int] = []
+            for row, i in enumerate(live):
+                next_obs, _, terminated, truncated, info = pool[i].step(actions[row])
+                states[i].append(next_obs)
+                acts[i].append(actions[row])
+                infos[i] = info
+                if terminated or truncated:
+                    fell[i] = bool(terminated)
+                else:
+                    still.append(i)
+            live = still
+            step += 1
+        return [
+            Episode(
+                observations=np.stack(states[i]),
+                actions=np.stack(acts[i]),
+                task_metric=float(infos[i]["task_metric"]),
+                fell=fell[i],
+                info=infos[i],
+                frames=frames[i],
+            )
+            for i in range(episodes)
+        ]
+    finally:
+        for env in pool:
+            env.close()
+
+
+def run_scripted(
+    character: str,
+    behaviour: str,
+    episodes: int,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[Episode]:
+    """Rollouts of a scripted behaviour, seeded as :func:`run_episodes` seeds its episodes."""
+    from npcskills import envs
+    from npcskills.behaviours import behaviour_factory
+
+    out = []
+    for i in range(episodes):
+        env = envs.make(character, **(env_kwargs or {}))
+        env_seed, rng = episode_seeds(seed, i)
+        obs, _ = env.reset(seed=env_seed)
+        character_env = env.unwrapped
+        assert isinstance(character_env, CharacterEnv)
+        controller = behaviour_factory(character, behaviour)(character_env, rng)
+        states, acts = [obs], []
+        while True:
+            action = controller.act(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            states.append(obs)
+            acts.append(action)
+            if terminated or truncated:
+                break
+        env.close()
+        out.append(
+            Episode(
+                np.stack(states), np.stack(acts), float(info["task_metric"]), bool(terminated), info
+            )
+        )
+    return out
+
+
+def feature_means(
+    episodes: Sequence[Episode], names: Sequence[str], wanted: Sequence[str]
+) -> dict[str, float]:
+    """Mean of each ``wanted`` feature over every visited state of ``episodes``."""
+    states = np.concatenate([e.observations for e in episodes])
+    index = {n: i for i, n in enumerate(names)}
+    return {f: float(states[:, index[f]].mean()) for f in wanted}

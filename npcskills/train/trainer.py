@@ -1,0 +1,497 @@
+"""The trainer: SMODICE expert ratios, the DOI alternating loop, weighted behaviour cloning.
+
+One flat class. Its position in the schedule (``phase``, ``step``, ``iteration``) is part of
+its state, so :meth:`state_dict` taken between any two gradient steps resumes exactly.
+Symbols follow ALGORITHM.md. Shapes: ``N`` offline transitions, ``T`` expert states,
+``Z`` skills, ``M`` expert-value members (1, or Z for ``smodice``), ``K`` discriminator
+heads, ``B`` a minibatch, ``D`` observation width, ``E``/``Dv`` expert/diversity widths.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from npcskills.train import dice
+from npcskills.train.config import TrainConfig
+from npcskills.train.data import PreparedData
+from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
+
+PHASES = ("discriminator", "expert_value", "skill_init", "loop", "policy", "done")
+LOSS_LIMIT = 1e8
+MU_LIMIT = 5.0  # |mu_z| bound: sigma(mu) in [0.0067, 0.9933], so R_z / sigma(mu) stays finite
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN/inf or exploded; the message names phase, step and value."""
+
+
+@dataclass(frozen=True)
+class StepReport:
+    phase: str
+    iteration: int
+    loss: float
+
+
+class SkillTrainer:
+    def __init__(self, config: TrainConfig, data: PreparedData) -> None:
+        self.config = config
+        torch.manual_seed(config.seed)
+        self.generator = torch.Generator().manual_seed(config.seed + 1)
+        ds = data.dataset
+        meta = ds.metadata
+        low, high = np.array(meta.action_low), np.array(meta.action_high)
+        self.action_center = ((high + low) / 2).astype(np.float32)
+        self.action_half = ((high - low) / 2).astype(np.float32)
+        self.obs = torch.from_numpy(data.normalise(ds.observations))  # [N, D]
+        self.next_obs = torch.from_numpy(data.normalise(ds.next_observations))  # [N, D]
+        unit = (ds.actions - self.action_center) / self.action_half
+        self.unit_actions = torch.from_numpy(unit.astype(np.float32))  # [N, A]
+        self.not_done = torch.from_numpy((~ds.terminals).astype(np.float32))  # [N]
+        self.initial_index = torch.from_numpy(ds.episode_starts)  # [episodes]
+        self.expert = torch.from_numpy(data.expert_states)  # [T, E]
+        self.expert_columns = torch.from_numpy(data.expert_columns)
+        self.diversity_columns = torch.from_numpy(data.diversity_columns)
+        n, d = self.obs.shape
+        z, h = config.skills, list(config.hidden)
+        self.n = n
+        self.members = z if config.algorithm == "smodice" else 1
+        self.state_disc = EnsembleMLP(1, len(data.expert_columns), h, 1)
+        self.expert_value = EnsembleMLP(self.members, d, h, 1)
+        self.values = EnsembleMLP(z, d, h, 1)
+        self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
+        self.policies = TanhGaussianPolicies(z, d, self.unit_actions.shape[1], h)
+        self.modules: dict[str, nn.Module] = {
+            "state_disc": self.state_disc,
+            "expert_value": self.expert_value,
+            "values": self.values,
+            "skill_disc": self.skill_disc,
+            "policies": self.policies,
+        }
+        self.optimizers = {
+            name: torch.optim.Adam(module.parameters(), lr=config.lr)
+            for name, module in self.modules.items()
+        }
+        self.mu = torch.full((z,), float(config.mu_init))  # [Z]
+        self.reward_expert = torch.zeros(n)  # [N], R_E(s) = D(Pi_E(s))
+        self.log_eta_expert = torch.zeros(self.members, n)  # [M, N]
+        self.log_eta = torch.zeros(z, n)  # [Z, N]
+        self.phase, self.step, self.iteration = "discriminator", 0, 0
+        self.expert_accuracy = math.nan
+        self.history: list[dict[str, float]] = []
+        self.skill_labels: Tensor | None = None  # [N] k-means partition, for skill_init
+        self._reward: Tensor | None = None  # [Z, N] Phase-1 reward, derived, not saved
+        self._recent: list[float] = []
+
+    # -- schedule ----------------------------------------------------------------------------
+    def total_steps(self) -> int:
+        c = self.config
+        doi = c.algorithm == "doi"
+        loop = c.outer_iterations * (c.value_steps + c.skill_steps) + c.skill_init_steps
+        return c.discriminator_steps + c.expert_value_steps + (loop if doi else 0) + c.policy_steps
+
+    def steps_done(self) -> int:
+        c = self.config
+        done = 0
+        order = ["discriminator", "expert_value", "skill_init", "loop", "policy"]
+        sizes = {
+            "discriminator": c.discriminator_steps,
+            "expert_value": c.expert_value_steps,
+            "skill_init": c.skill_init_steps if c.algorithm == "doi" else 0,
+            "loop": c.outer_iterations * (c.value_steps + c.skill_steps)
+            if c.algorithm == "doi"
+            else 0,
+            "policy": c.policy_steps,
+        }
+        for phase in order:
+            if phase == self.phase:
+                if phase == "loop":
+                    done += self.iteration * (c.value_steps + c.skill_steps)
+                return done + self.step
+            done += sizes[phase]
+        return done
+
+    def run(
+        self,
+        on_step: Callable[[StepReport], None] = lambda r: None,
+        on_boundary: Callable[[], None] = lambda: None,
+        should_stop: Callable[[], bool] = lambda: False,
+    ) -> bool:
+        """Train until done (True) or until ``should_stop`` (False, between two steps).
+
+        ``on_boundary`` is called at every phase end and after every outer iteration: the
+        moments to write a checkpoint.
+        """
+        c = self.config
+        while self.phase != "done":
+            if should_stop():
+                return False
+            if self.phase == "discriminator":
+                if self.step < c.discriminator_steps:
+                    self._report(self._discriminator_step(), on_step)
+                    continue
+                self._finish_discriminator()
+                self._enter("expert_value")
+            elif self.phase == "expert_value":
+                if self.step < c.expert_value_steps:
+                    self._report(self._expert_value_step(), on_step)
+                    continue
+                self._finish_expert_value()
+                self._enter("skill_init" if c.algorithm == "doi" else "policy")
+            elif self.phase == "skill_init":
+                if self.step < c.skill_init_steps:
+                    self._report(self._skill_init_step(), on_step)
+                    continue
+                self._enter("loop")
+            elif self.phase == "loop":
+                if self.iteration >= c.outer_iterations:
+                    self._enter("policy")
+                elif self.step < c.value_steps:
+                    self._report(self._value_step(), on_step)
+                    if self.step == c.value_steps:
+                        self._update_ratios()
+                    continue
+                elif self.step < c.value_steps + c.skill_steps:
+                    if self.step == 0 and c.value_steps == 0:
+                        self._update_ratios()
+                    self._report(self._skill_step(), on_step)
+                    continue
+                else:
+                    if c.value_steps == 0 and c.skill_steps == 0:
+                        self._update_ratios()
+                    self._finish_iteration()
+            elif self.phase == "policy":
+                if self.step < c.policy_steps:
+                    self._report(self._policy_step(), on_step)
+                    continue
+                self._enter("done")
+            on_boundary()
+        return True
+
+    def _enter(self, phase: str) -> None:
+        self.phase, self.step = phase, 0
+        self._recent = []
+
+    def _report(self, loss: float, on_step: Callable[[StepReport], None]) -> None:
+        if not math.isfinite(loss) or abs(loss) > LOSS_LIMIT:
+            raise TrainingDiverged(
+                f"the {self.phase} loss is {loss:g} at step {self.step}"
+                + (f" of outer iteration {self.iteration}" if self.phase == "loop" else "")
+                + "; lower 'lr' or check the data"
+            )
+        self.step += 1
+        self._recent = (self._recent + [loss])[-50:]
+        on_step(StepReport(self.phase, self.iteration, loss))
+
+    # -- sampling ----------------------------------------------------------------------------
+    def _indices(self, members: int, population: int) -> Tensor:
+        """[members, B] row indices; the whole population when B >= its size (exact)."""
+        b = self.config.batch_size
+        if b >= population:
+            return torch.arange(population).expand(members, population)
+        return torch.randint(population, (members, b), generator=self.generator)
+
+    def _initial_states(self, members: int) -> Tensor:
+        pick = self._indices(members, len(self.initial_index))
+        return self.obs[self.initial_index[pick]]  # [members, B0, D]
+
+    # -- Phase 0: the expert ratios ----------------------------------------------------------
+    def _disc_logits(self, x: Tensor) -> Tensor:
+        logits: Tensor = self.state_disc(x)[0, :, 0]  # [B, E] -> [B]
+        return logits
+
+    def _discriminator_step(self) -> float:
+        b = self.config.batch_size
+        expert = self.expert[torch.randint(len(self.expert), (b,), generator=self.generator)]
+        offline_rows = torch.randint(self.n, (b,), generator=self.generator)
+        offline = self.obs[offline_rows][:, self.expert_columns]  # [B, E]
+        bce = (
+            F.softplus(-self._disc_logits(expert)).mean()
+            + F.softplus(self._disc_logits(offline)).mean()
+        )
+        alpha = torch.rand(b, 1, generator=self.generator)
+        mix = (alpha * expert + (1 - alpha) * offline).requires_grad_(True)
+        (grad,) = torch.autograd.grad(self._disc_logits(mix).sum(), mix, create_graph=True)
+        penalty = self.config.gradient_penalty * ((grad.norm(dim=1) - 1) ** 2).mean()
+        loss = bce + penalty
+        self._apply("state_disc", loss)
+        return float(loss.detach())
+
+    @torch.no_grad()
+    def _chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
+        """fn over the rows of x in chunks, concatenated along the last dim's predecessor."""
+        size = self.config.chunk_size
+        parts = [fn(x[i : i + size]) for i in range(0, len(x), size)]
+        return torch.cat(parts, dim=-1)
+
+    @torch.no_grad()
+    def _finish_discriminator(self) -> None:
+        self.reward_expert = self._chunked(
+            lambda s: self._disc_logits(s[:, self.expert_columns]), self.obs
+        )
+        expert_hits = (self._chunked(self._disc_logits, self.expert) > 0).float().mean()
+        offline_hits = (self.reward_expert < 0).float().mean()
+        self.expert_accuracy = float((expert_hits + offline_hits) / 2)
+
+    def _values_of(self, module: nn.Module, states: Tensor) -> Tensor:
+        out: Tensor = module(states)[..., 0]
+        return out  # [members, B, D] -> [members, B]
+
+    def _dual_step(self, name: str, module: nn.Module, reward: Tensor) -> float:
+        """One KL-dual step for ``module``'s members; reward: [members, N]."""
+        members = reward.shape[0]
+        idx = self._indices(members, self.n)  # [members, B]
+        e = dice.advantages(
+            torch.gather(reward, 1, idx),
+            self._values_of(module, self.obs[idx]),
+            self._values_of(module, self.next_obs[idx]),
+            self.not_done[idx],
+            self.config.gamma,
+        )
+        loss = dice.kl_dual_loss(
+            e, self._values_of(module, self._initial_states(members)), self.config.gamma
+        ).sum()
+        self._apply(name, loss)
+        return float(loss.detach()) / members
+
+    def _expert_value_step(self) -> float:
+        reward = self.reward_expert.expand(self.members, -1)
+        return self._dual_step("expert_value", self.expert_value, reward)
+
+    @torch.no_grad()
+    def _all_log_ratios(self, module: nn.Module, reward: Tensor) -> Tensor:
+        """log eta over the whole dataset for every member of ``module``; [members, N]."""
+        v = self._chunked(lambda s: self._values_of(module, s), self.obs)
+        v_next = self._chunked(lambda s: self._values_of(module, s), self.next_obs)
+        e = dice.advantages(reward, v, v_next, self.not_done, self.config.gamma)
+        log_eta = dice.log_ratios(e)
+        clip = self.config.log_ratio_clip
+        if clip is not None:  # documented option: bound the weight of any single sample
+            log_eta = dice.log_ratios(log_eta.clamp(-clip, clip))
+        return log_eta
+
+    def _finish_expert_value(self) -> None:
+        reward = self.reward_expert.expand(self.members, -1)
+        self.log_eta_expert = self._all_log_ratios(self.expert_value, reward)
+        if self.config.algorithm == "smodice":
+            self.log_eta = self.log_eta_expert.clone()
+        elif self.config.algorithm == "bc":
+            self.log_eta = torch.zeros_like(self.log_eta)
+        else:
+            self.log_eta = self.log_eta_expert.expand_as(self.log_eta).clone()
+            self._warm_start_values()
+
+    @torch.no_grad()
+    def _warm_start_values(self) -> None:
+        """Start every V_z at V_E: the skills begin as the SMODICE expert, and the loop only
+        has to move each one as far as its diversity reward asks (ALGORITHM.md: warm start)."""
+        for name, param in self.values.named_parameters():
+            param.copy_(dict(self.expert_value.named_parameters())[name].expand_as(param))
+
+    # -- the DOI loop ------------------------------------------------------------------------
+    def imitation_weights(self) -> Tensor:
+        if self.config.algorithm == "doi":
+            if self.config.imitation_weight is not None:
+                return torch.full_like(self.mu, self.config.imitation_weight)
+            return torch.sigmoid(self.mu)
+        return torch.full_like(self.mu, 1.0 if self.config.algorithm == "smodice" else 0.0)
+
+    @torch.no_grad()
+    def skill_log_probs(self, states: Tensor) -> Tensor:
+        """log q(z | Pi_D(s)) of every head, [K, N, Z], for normalised full states."""
+        return self._chunked_heads(states[:, self.diversity_columns])
+
+    def _chunked_heads(self, x: Tensor) -> Tensor:
+        size = self.config.chunk_size
+        parts = [
+            F.log_softmax(self.skill_disc(x[i : i + size]), dim=-1) for i in range(0, len(x), size)
+        ]
+        return torch.cat(parts, dim=1)
+
+    @torch.no_grad()
+    def phase1_reward(self) -> Tensor:
+        """R_z(s, a) for every skill and sample, [Z, N] (q and mu are fixed in Phase 1)."""
+        z = self.config.skills
+        log_q_heads = self.skill_log_probs(self.obs)  # [K, N, Z]
+        log_q = torch.logsumexp(log_q_heads, dim=0) - math.log(log_q_heads.shape[0])  # mean q
+        r_div = dice.diversity_reward(log_q, z).T  # [Z, N]
+        if self.config.disdain_beta > 0 and log_q_heads.shape[0] > 1:
+            r_div = r_div + self.config.disdain_beta * dice.disdain_bonus(log_q_heads)
+        w = self.imitation_weights()[:, None]  # [Z, 1]
+        # The Lagrangian of Phase 3, (1 - w) E[r_div] + w (epsilon - KL(d_z || d_E)), is
+        # (1 - w) E[r_div] + w E[log eta_E] - w KL(d_z || d_O): the KL to d_O carries the
+        # weight w, so the KL dual (unit weight) takes the reward R_z / w. With unit weight
+        # instead, the diversity term can never outweigh the KL to d_O and the skills collapse
+        # onto one another (measured on the runner: skill accuracy 1/|Z| throughout).
+        return ((1 - w) * r_div + w * self.log_eta_expert[0]) / w
+
+    def _value_step(self) -> float:
+        if self._reward is None:
+            self._reward = self.phase1_reward()
+        return self._dual_step("values", self.values, self._reward)
+
+    def _update_ratios(self) -> None:
+        if self._reward is None:
+            self._reward = self.phase1_reward()
+        self.log_eta = self._all_log_ratios(self.values, self._reward)
+
+    def _skill_init_step(self) -> float:
+        """Symmetry breaking: fit q to a k-means partition of the diversity features.
+
+        With every eta_z equal to eta_E, the Phase-2 objective is maximised by a uniform q,
+        so training q from a random start erases the only asymmetry between skills and the
+        skills never separate (measured: skill accuracy stays at 1/|Z|). Starting q on a
+        partition of the data gives the alternating loop something to amplify or undo.
+        """
+        if self.skill_labels is None:
+            self.skill_labels = kmeans_labels(
+                self.obs[:, self.diversity_columns],
+                self.config.skills,
+                self.generator,
+                weights=self.log_eta_expert[0].exp(),
+            )
+        idx = self._indices(1, self.n)[0]  # [B]
+        logits = self.skill_disc(self.obs[idx][:, self.diversity_columns])  # [K, B, Z]
+        labels = self.skill_labels[idx].expand(logits.shape[0], -1)  # [K, B]
+        loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1))
+        self._apply("skill_disc", loss)
+        return float(loss.detach())
+
+    def _skill_step(self) -> float:
+        idx = self._indices(1, self.n)[0]  # [B]
+        log_q = F.log_softmax(self.skill_disc(self.obs[idx][:, self.diversity_columns]), dim=-1)
+        weights = self.log_eta[:, idx].exp().T  # [B, Z], constants
+        loss = -(weights[None] * log_q).mean(dim=1).mean()  # mean over heads and 1/|Z| * sum_z
+        self._apply("skill_disc", loss)
+        return float(loss.detach())
+
+    @torch.no_grad()
+    def kl_estimates(self) -> Tensor:
+        """phi_z against the expert ratios; for smodice against the members' mean ratio."""
+        if self.config.algorithm == "smodice":
+            reference = torch.logsumexp(self.log_eta, dim=0) - math.log(len(self.log_eta))
+        else:
+            reference = self.log_eta_expert[0]
+        return dice.kl_estimate(self.log_eta, reference)
+
+    @torch.no_grad()
+    def _finish_iteration(self) -> None:
+        phi = self.kl_estimates()
+        if self.config.imitation_weight is None:
+            mu = dice.multiplier_step(self.mu, phi, self.config.epsilon, self.config.lr_mu)
+            self.mu = mu.clamp(-MU_LIMIT, MU_LIMIT)
+        self.history.append(self.iteration_metrics(phi))
+        self.iteration += 1
+        self.step = 0
+        self._reward = None
+
+    def iteration_metrics(self, phi: Tensor) -> dict[str, float]:
+        metrics: dict[str, float] = {"iteration": float(self.iteration)}
+        weights = self.imitation_weights()
+        ess = dice.effective_sample_size(self.log_eta)
+        for z in range(self.config.skills):
+            metrics[f"train/kl/{z}"] = float(phi[z])
+            metrics[f"train/imitation_weight/{z}"] = float(weights[z])
+            metrics[f"train/ess/{z}"] = float(ess[z])
+        metrics["train/ratio_l1_pairwise"] = dice.pairwise_l1(self.log_eta)
+        metrics["train/skill_accuracy"] = self.skill_accuracy()
+        metrics["train/expert_accuracy"] = self.expert_accuracy
+        metrics["train/recent_loss"] = float(np.mean(self._recent)) if self._recent else math.nan
+        return metrics
+
+    @torch.no_grad()
+    def skill_accuracy(self) -> float:
+        """sum_z 1/|Z| mean_N[eta_z * 1(argmax q(.|s) = z)] (1 = the skills are told apart)."""
+        if self.config.algorithm != "doi":
+            return math.nan
+        guess = torch.logsumexp(self.skill_log_probs(self.obs), dim=0).argmax(dim=-1)  # [N]
+        hit = F.one_hot(guess, self.config.skills).T.float()  # [Z, N]
+        return float((self.log_eta.exp() * hit).mean(dim=1).mean())
+
+    # -- policies ----------------------------------------------------------------------------
+    def _policy_step(self) -> float:
+        z = self.config.skills
+        idx = self._indices(z, self.n)  # [Z, B]
+        weights = torch.gather(self.log_eta, 1, idx).exp()  # [Z, B], constants
+        log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
+        loss = -(weights * log_prob).mean(dim=1).sum()
+        self._apply("policies", loss)
+        return float(loss) / z
+
+    def _apply(self, name: str, loss: Tensor) -> None:
+        optimizer = self.optimizers[name]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        optimizer.step()
+
+    # -- state -------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "modules": {k: m.state_dict() for k, m in self.modules.items()},
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "generator": self.generator.get_state(),
+            "mu": self.mu,
+            "reward_expert": self.reward_expert,
+            "log_eta_expert": self.log_eta_expert,
+            "log_eta": self.log_eta,
+            "phase": self.phase,
+            "step": self.step,
+            "iteration": self.iteration,
+            "expert_accuracy": self.expert_accuracy,
+            "history": self.history,
+            "recent": self._recent,
+            "skill_labels": self.skill_labels,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for k, m in self.modules.items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in self.optimizers.items():
+            o.load_state_dict(state["optimizers"][k])
+        self.generator.set_state(state["generator"])
+        self.mu = state["mu"]
+        self.reward_expert = state["reward_expert"]
+        self.log_eta_expert = state["log_eta_expert"]
+        self.log_eta = state["log_eta"]
+        self.phase, self.step, self.iteration = state["phase"], state["step"], state["iteration"]
+        self.expert_accuracy = state["expert_accuracy"]
+        self.history = list(state["history"])
+        self._recent = list(state["recent"])
+        self.skill_labels = state["skill_labels"]
+        self._reward = None
+
+
+@torch.no_grad()
+def kmeans_labels(
+    x: Tensor,
+    k: int,
+    generator: torch.Generator,
+    weights: Tensor,
+    iterations: int = 30,
+    sample: int = 4096,
+) -> Tensor:
+    """Lloyd's k-means (k-means++ seeding) on rows drawn with probability ``weights``, so the
+    partition is one of the expert-like data; every row then gets its nearest centre. [N]."""
+    rows = torch.multinomial(
+        weights / weights.sum(), min(sample, len(x)), replacement=True, generator=generator
+    )
+    pts = x[rows]  # [S, Dv]
+    centers = [pts[int(torch.randint(len(pts), (1,), generator=generator))]]
+    for _ in range(1, k):
+        d2 = torch.cdist(pts, torch.stack(centers)).min(dim=1).values.pow(2)
+        centers.append(pts[int(torch.multinomial(d2 / d2.sum(), 1, generator=generator))])
+    c = torch.stack(centers)  # [k, Dv]
+    for _ in range(iterations):
+        labels = torch.cdist(pts, c).argmin(dim=1)
+        for j in range(k):
+            members = pts[labels == j]
+            if len(members):
+                c[j] = members.mean(dim=0)
+    return torch.cdist(x, c).argmin(dim=1)

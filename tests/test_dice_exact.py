@@ -1,0 +1,207 @@
+"""Correctness of the DICE arithmetic: exact figures on synthetic and tabular problems.
+
+The tabular problem goes through the real pipeline (files, ``prepare``, ``SkillTrainer``)
+with one-hot states and linear networks (``hidden: []``), so the value function is a table
+and full-batch training (``batch_size >= N``) optimises the exact objective. scipy solves the
+same convex problem independently.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import minimize
+from scipy.special import logsumexp
+
+from npcskills.train import dice
+from npcskills.train.config import config_from_dict
+from npcskills.train.data import prepare
+from npcskills.train.trainer import SkillTrainer
+
+GAMMA = 0.9
+
+
+def test_kl_estimator_equals_exact_kl_on_synthetic_ratios() -> None:
+    rng = np.random.default_rng(0)
+    n = 1000  # d_O uniform over n samples, so d(i) = eta(i) / n
+    eta_z = rng.gamma(2.0, size=(3, n))
+    eta_z /= eta_z.mean(axis=1, keepdims=True)
+    eta_e = rng.gamma(3.0, size=n)
+    eta_e /= eta_e.mean()
+    d_z, d_e = eta_z / n, eta_e / n
+    exact = (d_z * np.log(d_z / d_e)).sum(axis=1)
+    got = dice.kl_estimate(torch.tensor(np.log(eta_z)), torch.tensor(np.log(eta_e)))
+    np.testing.assert_allclose(got.numpy(), exact, rtol=1e-10)
+    same = dice.kl_estimate(torch.tensor(np.log(eta_z)), torch.tensor(np.log(eta_z)))
+    np.testing.assert_allclose(same.numpy(), 0.0, atol=1e-12)
+
+
+def test_ratio_helpers() -> None:
+    e = torch.tensor([[1000.0, 1001.0, 999.0, 1000.0]])  # log(mean(exp(e))) would overflow
+    log_eta = dice.log_ratios(e)
+    assert torch.isfinite(log_eta).all()
+    assert float(log_eta.exp().mean()) == pytest.approx(1.0, rel=1e-4)  # float32 near 1000
+    loss = dice.kl_dual_loss(e, torch.zeros(1, 2), GAMMA)
+    assert torch.isfinite(loss).all()
+    assert float(dice.effective_sample_size(torch.zeros(1, 50))[0]) == pytest.approx(50.0)
+    one_hot = torch.log(torch.tensor([[4.0, 1e-30, 1e-30, 1e-30]]))
+    assert float(dice.effective_sample_size(one_hot)[0]) == pytest.approx(1.0)
+    halves = torch.log(torch.tensor([[2.0, 2.0, 1e-30, 1e-30], [1e-30, 1e-30, 2.0, 2.0]]))
+    assert dice.pairwise_l1(halves) == pytest.approx(2.0)  # disjoint halves score 2
+    heads_agree = torch.log_softmax(torch.randn(1, 5, 3).expand(4, 5, 3), dim=-1)
+    assert torch.allclose(dice.disdain_bonus(heads_agree), torch.zeros(5), atol=1e-6)
+    heads_differ = torch.log_softmax(torch.randn(4, 5, 3) * 3, dim=-1)
+    assert (dice.disdain_bonus(heads_differ) > 0).all()
+
+
+def _tabular_files(tmp_path: Path) -> tuple[Path, Path, dict[str, np.ndarray]]:
+    """A random 6-state, 2-action MDP; D_O from a uniform behaviour, D_E from a biased one."""
+    rng = np.random.default_rng(7)
+    states, horizon = 6, 15
+    p = rng.dirichlet(np.ones(states) * 0.5, size=(states, 2))  # P[s, a] -> s'
+    eye = np.eye(states, dtype=np.float32)
+    names = [f"s{i}" for i in range(states)]
+
+    def rollouts(
+        episodes: int, p_action_1: float
+    ) -> tuple[list[int], list[int], list[int], list[int]]:
+        s_list, a_list, n_list, ep_list = [], [], [], []
+        for ep in range(episodes):
+            s = int(rng.integers(2))  # initial states: 0 or 1
+            for _ in range(horizon):
+                a = int(rng.random() < p_action_1)
+                s2 = int(rng.choice(states, p=p[s, a]))
+                s_list.append(s), a_list.append(a), n_list.append(s2), ep_list.append(ep)
+                s = s2
+        return s_list, a_list, n_list, ep_list
+
+    s, a, s2, ep = rollouts(150, 0.5)
+    n = len(s)
+    timeouts = np.zeros(n, bool)
+    timeouts[np.flatnonzero(np.diff(ep))] = True
+    timeouts[-1] = True
+    dataset = tmp_path / "tabular.npz"
+    np.savez(
+        dataset,
+        observations=eye[s],
+        actions=(np.array(a, np.float32)[:, None] - 0.5),
+        next_observations=eye[s2],
+        terminals=np.zeros(n, bool),
+        timeouts=timeouts,
+        episode_ids=np.array(ep),
+        metadata=np.array(
+            json.dumps(
+                {
+                    "env": None,
+                    "observation_names": names,
+                    "action_names": ["a"],
+                    "action_low": [-1.0],
+                    "action_high": [1.0],
+                    "control_dt": 1.0,
+                    "behaviour": "uniform",
+                    "seed": 7,
+                }
+            )
+        ),
+    )
+    es, _, _, eep = rollouts(40, 0.9)
+    traces = tmp_path / "expert.npz"
+    np.savez(
+        traces,
+        observations=eye[es],
+        episode_ids=np.array(eep),
+        metadata=np.array(json.dumps({"env": None, "observation_names": names})),
+    )
+    return dataset, traces, {"s": np.array(s), "s2": np.array(s2), "ep": np.array(ep)}
+
+
+def _config(dataset: Path, traces: Path, **overrides: object) -> dict[str, object]:
+    return {
+        "algorithm": "smodice",
+        "skills": 1,
+        "seed": 0,
+        "character": None,
+        "data": {"dataset": str(dataset), "traces": str(traces)},
+        "hidden": [],
+        "batch_size": 100_000,
+        "lr": 0.05,
+        "gamma": GAMMA,
+        "discriminator_steps": 300,
+        "expert_value_steps": 3000,
+        "outer_iterations": 0,
+        "policy_steps": 0,
+        "threads": 1,
+    } | overrides
+
+
+def _scipy_ratios(reward: np.ndarray, tab: dict[str, np.ndarray]) -> np.ndarray:
+    """The exact minimiser of the KL dual over tabular V, solved independently."""
+    s, s2, ep = tab["s"], tab["s2"], tab["ep"]
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(ep)) + 1])
+    s0 = s[starts]
+    n = len(s)
+
+    def objective(v: np.ndarray) -> tuple[float, np.ndarray]:
+        e = reward + GAMMA * v[s2] - v[s]
+        lse = logsumexp(e)
+        w = np.exp(e - lse)  # softmax over the dataset
+        grad = (1 - GAMMA) * np.bincount(s0, minlength=len(v)) / len(s0)
+        grad += GAMMA * np.bincount(s2, weights=w, minlength=len(v))
+        grad -= np.bincount(s, weights=w, minlength=len(v))
+        return (1 - GAMMA) * v[s0].mean() + lse - np.log(n), grad
+
+    result = minimize(
+        objective,
+        np.zeros(6),
+        jac=True,
+        method="L-BFGS-B",
+        options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000},
+    )
+    e = reward + GAMMA * result.x[s2] - result.x[s]
+    return np.exp(e - logsumexp(e) + np.log(n))
+
+
+def _phase0(tmp_path: Path, **overrides: object) -> tuple[SkillTrainer, dict[str, np.ndarray]]:
+    dataset, traces, tab = _tabular_files(tmp_path)
+    torch.set_num_threads(1)
+    config = config_from_dict(_config(dataset, traces, **overrides))
+    trainer = SkillTrainer(config, prepare(config, []))
+    assert trainer.run()
+    return trainer, tab
+
+
+def test_phase0_ratios_match_the_exact_optimum(tmp_path: Path) -> None:
+    trainer, tab = _phase0(tmp_path)
+    reward = trainer.reward_expert.double().numpy()  # the discriminator's R_E on D_O
+    exact = _scipy_ratios(reward, tab)
+    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    # compare where d_O has mass > 1e-3, per (s, s') pair (the ratios depend on both)
+    pairs = tab["s"] * 6 + tab["s2"]
+    mass = np.bincount(pairs, minlength=36) / len(pairs)
+    keep = mass[pairs] > 1e-3
+    rel = np.abs(ours[keep] - exact[keep]) / exact[keep]
+    assert rel.max() < 0.05, f"max relative error {rel.max():.3f}"
+    assert exact.std() > 0.1  # the problem is not trivial: the ratios do vary
+
+
+def test_pinned_imitation_weight_gives_every_skill_the_expert_ratios(tmp_path: Path) -> None:
+    trainer, _ = _phase0(
+        tmp_path,
+        algorithm="doi",
+        skills=3,
+        imitation_weight=1.0,
+        outer_iterations=2,
+        value_steps=1000,
+        skill_steps=10,
+        skill_init_steps=10,
+        disdain_heads=2,
+        lr=0.005,
+        expert_value_steps=4000,
+    )
+    eta_e = trainer.log_eta_expert[0].exp().numpy()
+    for z in range(3):
+        np.testing.assert_allclose(trainer.log_eta[z].exp().numpy(), eta_e, rtol=1e-3, atol=1e-3)

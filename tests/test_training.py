@@ -1,0 +1,322 @@
+"""``npcskills train`` end to end on tiny data: the run directory, reproducibility, faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from npcskills.train.config import TrainConfig, config_from_dict, dump_yaml, load_config, to_dict
+
+Run = Callable[..., tuple[int, str, str]]
+
+TINY: dict[str, Any] = {
+    "algorithm": "doi",
+    "skills": 3,
+    "epsilon": 0.5,
+    "seed": 0,
+    "character": "runner",
+    "data": {"episodes": 12, "expert_episodes": 3, "seed": 0, "expert_seed": 1},
+    "expert_features": ["vx", "goal_dx"],
+    "diversity_features": ["y"],
+    "hidden": [32],
+    "batch_size": 256,
+    "discriminator_steps": 30,
+    "expert_value_steps": 30,
+    "skill_init_steps": 10,
+    "outer_iterations": 3,
+    "value_steps": 20,
+    "skill_steps": 10,
+    "policy_steps": 30,
+    "disdain_heads": 2,
+    "disdain_beta": 0.1,
+}
+SUMMARY_KEYS = {
+    "status",
+    "env",
+    "algorithm",
+    "skills",
+    "epsilon",
+    "kl_estimates",
+    "imitation_weights",
+    "ratio_l1_pairwise",
+    "effective_sample_size",
+    "discriminator",
+    "style",
+    "wall_seconds",
+}
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("cache")
+
+
+def write_config(path: Path, cache: Path, **changes: Any) -> Path:
+    raw = json.loads(json.dumps(TINY))
+    raw["data"]["cache_dir"] = str(cache)
+    for key, value in changes.items():
+        raw[key] = value
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """Everything in summary.json that the seed determines (not time, not paths)."""
+    return {k: v for k, v in summary.items() if k not in ("wall_seconds", "run_id", "data")}
+
+
+def test_train_writes_a_complete_run_directory(run_cli: Run, tmp_path: Path, cache: Path) -> None:
+    config = write_config(tmp_path / "c.yaml", cache)
+    code, out, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 0, err
+    run = tmp_path / "run"
+    summary = json.loads((run / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary) and summary["status"] == "completed"
+    assert len(summary["kl_estimates"]) == 3 and len(summary["style"]) == 3
+    assert set(summary["style"][0]) == {"y"}
+    assert 0 <= summary["discriminator"]["expert_vs_offline_accuracy"] <= 1
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 3 and "train/kl/0" in json.loads(lines[0])
+    # the resolved config loads back to the same config
+    assert to_dict(load_config(run / "config.yaml")) == to_dict(load_config(config))
+    state = torch.load(run / "checkpoint.pt", weights_only=True)  # no pickle needed
+    assert state["trainer"]["phase"] == "done"
+    policies = torch.load(run / "policies.pt", weights_only=True)
+    assert policies["observation_names"][:2] == ["x", "y"] and policies["skills"] == 3
+    assert f"run directory: {run}" in out and "skill" in out and "KL" in out
+    assert "completed" in (run / "train.log").read_text()
+
+
+def test_same_seed_same_figures_other_seed_other_figures(tmp_path: Path, cache: Path) -> None:
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache)
+    a = train(config, out=tmp_path / "a", quiet=True).summary
+    b = train(config, out=tmp_path / "b", quiet=True).summary
+    c = train(config, ("seed=1",), out=tmp_path / "c", quiet=True).summary
+    assert figures(a) == figures(b)
+    assert figures(a)["kl_estimates"] != figures(c)["kl_estimates"]
+
+
+@pytest.mark.parametrize("algorithm", ["smodice", "bc"])
+def test_baselines(tmp_path: Path, cache: Path, algorithm: str) -> None:
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache, algorithm=algorithm)
+    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    weights = summary["imitation_weights"]
+    if algorithm == "bc":  # plain cloning: every sample weighs 1, no skill is favoured
+        assert weights == [0.0] * 3 and summary["ratio_l1_pairwise"] == pytest.approx(0.0, abs=1e-6)
+    else:  # independent SMODICE experts: different seeds, never copies
+        assert weights == [1.0] * 3 and summary["ratio_l1_pairwise"] > 0
+        assert len(set(summary["kl_estimates"])) == 3
+
+
+def test_game_files_without_a_character(tmp_path: Path, cache: Path, runner_dataset: Any) -> None:
+    from npcskills.data.collect import dataset_to_traces
+    from npcskills.train.run import train
+
+    meta = runner_dataset.metadata
+    game = type(meta)(**{**meta.__dict__, "env": None, "behaviour": "players"})
+    dataset = type(runner_dataset)(**{**runner_dataset.__dict__, "metadata": game})
+    dataset.save(tmp_path / "game.npz")
+    traces = dataset_to_traces(runner_dataset)
+    positions = type(traces).from_arrays(traces.columns(["x", "y"]), ["x", "y"], traces.episode_ids)
+    positions.save(tmp_path / "players.csv")  # a studio that logs positions only
+    config = write_config(
+        tmp_path / "c.yaml",
+        cache,
+        character=None,
+        data={"dataset": "game.npz", "traces": "players.csv"},
+        expert_features=["x"],
+        diversity_features=["y"],
+    )
+    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    assert summary["env"] is None and summary["status"] == "completed"
+
+
+@pytest.mark.parametrize(
+    "change, expected",
+    [
+        ({"skils": 4}, "unknown key 'skils' (did you mean 'skills'?)"),
+        ({"data": {"episods": 3}}, "unknown key 'data.episods' (did you mean 'data.episodes'?)"),
+        ({"skills": "five"}, "'skills' must be int"),
+        ({"skills": 0}, "'skills' must be at least 1"),
+        ({"epsilon": -1}, "'epsilon' must be >= 0"),
+        ({"algorithm": "gail"}, "'algorithm' must be one of doi, smodice, bc"),
+        ({"hidden": [64, "wide"]}, "'hidden[1]' must be int"),
+        ({"character": "dragon"}, "'character' must be one of"),
+        ({"data": {"dataset": "missing.npz"}}, "missing.npz: no such file"),
+        (
+            {"expert_features": ["vx", "speed"]},
+            "'expert_features': 'speed' is not in the expert traces",
+        ),
+        ({"diversity_features": ["altitude"]}, "'diversity_features': 'altitude' is not a feature"),
+    ],
+)
+def test_config_mistakes_exit_2_naming_the_key(
+    run_cli: Run, tmp_path: Path, cache: Path, change: dict[str, Any], expected: str
+) -> None:
+    raw = json.loads(json.dumps(TINY)) | {"data": TINY["data"] | {"cache_dir": str(cache)}}
+    for key, value in change.items():
+        raw[key] = raw[key] | value if isinstance(value, dict) else value
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
+    code, _, err = run_cli(
+        "train", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "r"), "--quiet"
+    )
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and expected in lines[0], err
+
+
+def test_bad_yaml_missing_file_and_bad_set(run_cli: Run, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("skills: 5\n  epsilon: [1\n")
+    for args, expected in [
+        ([str(bad)], "bad.yaml: line"),
+        ([str(tmp_path / "nope.yaml")], "no such config file"),
+        (["demos/runner.yaml", "--set", "skills"], "--set expects key=value"),
+        (["demos/runner.yaml", "--set", "lr=fast"], "'lr' must be float"),
+    ]:
+        code, _, err = run_cli("train", *args, "--quiet")
+        assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_set_overrides_nested_keys_and_config_round_trips(tmp_path: Path) -> None:
+    config = load_config(
+        Path("demos/runner.yaml"), ["data.episodes=7", "hidden=[8, 8]", "epsilon=2"]
+    )
+    assert config.data.episodes == 7 and config.hidden == [8, 8] and config.epsilon == 2.0
+    again = yaml.safe_load(dump_yaml(config))
+    assert config_from_dict(again) == config
+    assert isinstance(TrainConfig().epsilon, float)
+
+
+def test_uncovered_traces_warn(
+    run_cli: Run, tmp_path: Path, cache: Path, runner_dataset: Any
+) -> None:
+    from npcskills.data.collect import dataset_to_traces
+
+    traces = dataset_to_traces(runner_dataset)
+    far = type(traces).from_arrays(
+        traces.observations + 50.0, traces.feature_names, traces.episode_ids
+    )
+    far.save(tmp_path / "far.npz")
+    config = write_config(
+        tmp_path / "c.yaml",
+        cache,
+        data=TINY["data"] | {"cache_dir": str(cache), "traces": "far.npz"},
+        discriminator_steps=300,
+        lr=1e-3,
+    )
+    code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 0
+    assert "warning: the state discriminator separates expert from offline states" in err
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["coverage_warning"] is True
+
+
+def test_exploding_loss_stops_with_a_clear_message(
+    run_cli: Run, tmp_path: Path, cache: Path
+) -> None:
+    config = write_config(tmp_path / "c.yaml", cache, lr=1e12)
+    code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 1 and "training diverged" in err and "loss" in err
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def _start(args: list[str]) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, "-m", "npcskills.cli", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for_iteration(checkpoint: Path, iteration: int, process: subprocess.Popen[str]) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if checkpoint.exists():
+            try:
+                state = torch.load(checkpoint, weights_only=True)["trainer"]
+            except Exception:
+                state = None
+            if state is not None and state["phase"] == "loop" and state["iteration"] >= iteration:
+                return
+        time.sleep(0.05)
+    raise AssertionError("the run did not reach the loop in time")
+
+
+LONGER = {"outer_iterations": 6, "value_steps": 150, "skill_steps": 60}
+
+
+def test_kill_9_then_resume_ends_like_an_uninterrupted_run(
+    run_cli: Run, tmp_path: Path, cache: Path
+) -> None:
+    config = write_config(tmp_path / "c.yaml", cache, **LONGER)
+    code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "straight"), "--quiet")
+    assert code == 0, err
+    process = _start(["train", str(config), "--out", str(tmp_path / "killed"), "--quiet"])
+    _wait_for_iteration(tmp_path / "killed" / "checkpoint.pt", 2, process)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (tmp_path / "killed" / "summary.json").exists()
+    code, _, err = run_cli("train", "--resume", str(tmp_path / "killed"), "--quiet")
+    assert code == 0, err
+    straight = json.loads((tmp_path / "straight" / "summary.json").read_text())
+    resumed = json.loads((tmp_path / "killed" / "summary.json").read_text())
+    assert figures(resumed) == figures(straight)
+    assert "resumed from" in (tmp_path / "killed" / "train.log").read_text()
+
+
+def test_ctrl_c_writes_a_checkpoint_and_says_how_to_resume(
+    run_cli: Run, tmp_path: Path, cache: Path
+) -> None:
+    config = write_config(tmp_path / "c.yaml", cache, **LONGER)
+    process = _start(["train", str(config), "--out", str(tmp_path / "run"), "--quiet"])
+    _wait_for_iteration(tmp_path / "run" / "checkpoint.pt", 1, process)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert f"npcskills train --resume {tmp_path / 'run'}" in err and "Traceback" not in err
+    code, _, err = run_cli("train", "--resume", str(tmp_path / "run"), "--quiet")
+    assert code == 0, err
+    code, _, err = run_cli("train", "--resume", str(tmp_path / "run"), "--quiet")
+    assert code == 2 and "already completed" in err
+
+
+def test_policies_act_like_their_weighted_data(tmp_path: Path, cache: Path) -> None:
+    """The cloned policies reproduce the offline actions where they were trained (bc)."""
+    from npcskills.train.networks import TanhGaussianPolicies
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache, algorithm="bc", policy_steps=600, hidden=[64])
+    train(config, out=tmp_path / "run", quiet=True)
+    saved = torch.load(tmp_path / "run" / "policies.pt", weights_only=True)
+    policies = TanhGaussianPolicies(3, 6, 2, [64])
+    policies.load_state_dict(saved["policies"])
+    from npcskills.data.dataset import OfflineDataset
+
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    dataset = OfflineDataset.load(summary["data"]["dataset"])
+    obs = (torch.from_numpy(dataset.observations) - saved["obs_mean"]) / saved["obs_std"]
+    with torch.no_grad():
+        actions = policies.deterministic(obs)[0].numpy()
+    labels = np.array(dataset.metadata.extra["episode_behaviours"])[dataset.episode_ids]
+    scripted = labels != "random"
+    error = np.abs(actions[scripted] - dataset.actions[scripted]).mean()
+    baseline = np.abs(dataset.actions[scripted] - dataset.actions[scripted].mean(0)).mean()
+    assert error < 0.5 * baseline
