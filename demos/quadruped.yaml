@@ -23,3 +23,6 @@ value_steps: 300
 skill_steps: 100
 policy_steps: 2000
 lr_mu: 10.0
+# One skill's ratios concentrated on a few samples (effective sample size 3114 of 75k) and its
+# KL kept swinging around 1.1 epsilon; clipping log eta at +-5 settled every skill.
+log_ratio_clip: 5.0

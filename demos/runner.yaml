@@ -24,5 +24,5 @@ skill_init_steps: 200
 outer_iterations: 12
 value_steps: 300
 skill_steps: 100
-policy_steps: 1500
+policy_steps: 3000
 lr_mu: 10.0

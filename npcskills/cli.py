@@ -133,6 +133,41 @@ def train_command(
     click.echo(skills_table(summary))
 
 
+@cli.command("eval")
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--episodes", default=10, show_default=True, type=click.IntRange(min=2))
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option(
+    "--baseline",
+    type=click.Path(path_type=Path),
+    help="Another run (e.g. the smodice baseline) to evaluate on the same seeds.",
+)
+@click.option(
+    "--blocked", is_flag=True, help="Runner: also test with a blocker on the straight line."
+)
+def eval_command(
+    run_dir: Path, episodes: int, seed: int, baseline: Path | None, blocked: bool
+) -> None:
+    """Run every skill of RUN_DIR in its simulator; write RUN_DIR/eval/ and print a table."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless MuJoCo pictures; before mujoco loads
+    from npcskills.evaluate.command import run_eval
+
+    _, text = run_eval(run_dir, episodes, seed, baseline, blocked)
+    click.echo(text)
+    click.echo(f"wrote {run_dir / 'eval'}")
+
+
+@cli.command("report")
+@click.argument("run_dir", type=click.Path(path_type=Path))
+def report_command(run_dir: Path) -> None:
+    """Write RUN_DIR/report.html: config, skills, GIFs and plots in one self-contained page."""
+    from npcskills.evaluate.report import write_report
+
+    click.echo(f"wrote {write_report(run_dir)}")
+
+
 def main() -> None:
     """Console entry point: UserError -> one line on stderr, exit 2."""
     try:

@@ -8,11 +8,12 @@ POSIX and Windows when both paths are on one file system).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from npcskills.errors import UserError
 
@@ -28,6 +29,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     except OSError as exc:
         raise UserError(f"{path}: cannot write here ({exc.strerror or exc})") from None
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         with os.fdopen(fd, mode) as f:
             yield f
             f.flush()
@@ -37,6 +39,12 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def ensure_writable(path: str | os.PathLike[str]) -> None:
@@ -66,3 +74,15 @@ def atomic_write_with(path: str | os.PathLike[str], writer: Callable[[IO], None]
     """Let ``writer`` fill the file (e.g. ``lambda f: np.savez(f, ...)``), atomically."""
     with atomic_open(path, "wb") as f:
         writer(f)
+
+
+def finite_for_json(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None: JSON has no NaN, and a figure
+    that does not apply (the skill accuracy of a baseline) is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite_for_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [finite_for_json(v) for v in value]
+    return value

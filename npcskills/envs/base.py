@@ -37,6 +37,11 @@ class CharacterEnv(gym.Env[Obs, Action]):
     control_dt: ClassVar[float]
     """Seconds of simulated time per ``step``."""
     task_metric_name: ClassVar[str]
+    style_features: ClassVar[tuple[str, ...]] = ()
+    """A few features that tell styles apart at a glance (for tables and plots)."""
+    speed_feature: ClassVar[str | None] = None
+    """For ``forward_speed`` characters: the feature whose mean over an episode is its task
+    metric when only states are known (expert traces)."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
@@ -56,6 +61,14 @@ class CharacterEnv(gym.Env[Obs, Action]):
         """Column indices of ``names`` in the observation vector (KeyError if unknown)."""
         lookup = {n: i for i, n in enumerate(cls.observation_names)}
         return np.array([lookup[n] for n in names], dtype=np.int64)
+
+    @classmethod
+    def trace_task_metric(cls, names: tuple[str, ...], states: NDArray[np.float32]) -> float | None:
+        """The task metric of one recorded episode given its states (T, F) only; None when the
+        trace does not carry the features it needs."""
+        if cls.speed_feature is None or cls.speed_feature not in names:
+            return None
+        return float(states[:, names.index(cls.speed_feature)].mean())
 
     def simulate(self, action: Action) -> None:
         """Advance the physics by one control step under ``action``, and nothing else.

@@ -82,6 +82,8 @@ class QuadrupedEnv(CharacterEnv):
     action_names: ClassVar[tuple[str, ...]] = _JOINT_NAMES
     control_dt: ClassVar[float] = 0.02
     task_metric_name: ClassVar[str] = "forward_speed"
+    style_features: ClassVar[tuple[str, ...]] = ("base_height", "gravity_x")
+    speed_feature: ClassVar[str | None] = "base_vx"
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 50}
 

@@ -43,6 +43,7 @@ class RunnerEnv(CharacterEnv):
     action_names = ("force_x", "force_y")
     control_dt = 0.05
     task_metric_name = "goal_reached"
+    style_features = ("y",)
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     arena_size = (12.0, 8.0)
@@ -83,6 +84,13 @@ class RunnerEnv(CharacterEnv):
         self._t = 0
         self._time_to_goal = math.inf
         self._last_dist = 0.0
+
+    @classmethod
+    def trace_task_metric(cls, names: tuple[str, ...], states: np.ndarray) -> float | None:
+        if "goal_dx" not in names or "goal_dy" not in names:
+            return None
+        dx, dy = states[:, names.index("goal_dx")], states[:, names.index("goal_dy")]
+        return float(np.any(np.hypot(dx, dy) < cls.goal_radius))
 
     # -- simulation -------------------------------------------------------------------------
     def _build_space(self, x: float, y: float) -> None:

@@ -97,6 +97,8 @@ class WalkerEnv(CharacterEnv):
     )
     control_dt = 0.02
     task_metric_name = "forward_speed"
+    style_features = ("torso_height", "torso_pitch")
+    speed_feature = "torso_vx"
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     # body, m and kg

@@ -32,7 +32,13 @@ def cache_dir(config: TrainConfig) -> Path:
 
 
 def _cached_collection(
-    config: TrainConfig, behaviour: str, episodes: int, seed: int, state_only: bool, log: list[str]
+    config: TrainConfig,
+    behaviour: str,
+    episodes: int,
+    seed: int,
+    state_only: bool,
+    log: list[str],
+    progress: bool,
 ) -> Path:
     from npcskills.data.collect import collect, dataset_to_traces
 
@@ -52,7 +58,7 @@ def _cached_collection(
     if path.is_file():
         log.append(f"data: cached {path}")
         return path
-    dataset, summary = collect(config.character, behaviour, episodes, seed, progress=True)
+    dataset, summary = collect(config.character, behaviour, episodes, seed, progress=progress)
     if state_only:
         dataset_to_traces(dataset).save(path)
     else:
@@ -115,19 +121,19 @@ class PreparedData:
         return out
 
 
-def prepare(config: TrainConfig, log: list[str]) -> PreparedData:
+def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> PreparedData:
     data = config.data
     if data.dataset is not None:
         dataset_path = Path(data.dataset)
     else:
         dataset_path = _cached_collection(
-            config, data.behaviour, data.episodes, data.seed, False, log
+            config, data.behaviour, data.episodes, data.seed, False, log, progress
         )
     if data.traces is not None:
         traces_path = Path(data.traces)
     else:
         traces_path = _cached_collection(
-            config, "expert", data.expert_episodes, data.expert_seed, True, log
+            config, "expert", data.expert_episodes, data.expert_seed, True, log, progress
         )
     dataset = OfflineDataset.load(dataset_path)
     traces = ExpertTraces.load(traces_path)

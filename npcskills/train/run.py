@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import signal
 import sys
 import time
@@ -28,7 +27,7 @@ import numpy as np
 
 import npcskills
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.fileio import atomic_write_bytes, atomic_write_text, finite_for_json
 from npcskills.train.config import TrainConfig, dump_yaml, load_config, to_dict
 
 COVERAGE_ACCURACY = 0.99
@@ -147,7 +146,7 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
     from npcskills.train.trainer import SkillTrainer, TrainingDiverged
 
     notes: list[str] = []
-    data = prepare(config, notes)
+    data = prepare(config, notes, progress=not quiet)
     for note in notes:
         log(note)
     log(f"config: {json.dumps(to_dict(config), sort_keys=True)}")
@@ -309,19 +308,8 @@ def build_summary(
         "run_id": run_dir.name,
         "wall_seconds": wall,
     }
-    finite: dict[str, Any] = _finite(summary)
+    finite: dict[str, Any] = finite_for_json(summary)
     return finite
-
-
-def _finite(value: Any) -> Any:
-    """JSON has no NaN: a figure that does not apply (e.g. skill accuracy of bc) is null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    return value
 
 
 def _save_policies(run_dir: Path, config: TrainConfig, data: Any, trainer: Any) -> None:

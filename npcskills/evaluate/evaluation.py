@@ -1,0 +1,265 @@
+"""``npcskills eval``: run every skill of a run in its simulator and measure it.
+
+Everything is measured on the same seeds for every skill (and for a ``--baseline`` run), so
+the skills start from the same initial states. Figures (ALGORITHM.md, "In rollouts"):
+
+- task metric per skill (mean and std over episodes), beside the expert traces' own figure;
+- imitation divergence: kNN estimate of KL(rollout states || expert states) on the
+  run's ``expert_features``, both normalised with the offline data's statistics; the
+  expert's own figure is the divergence between two halves of its episodes (the floor);
+- successor features psi_z on the normalised ``diversity_features``, mean and minimum
+  pairwise L2 distance across skills;
+- with ``--blocked`` (runner): a blocker on the start-goal line at several positions and
+  sizes; ``any_skill_success`` is the share of settings where at least one skill reaches
+  the goal in most of its episodes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from npcskills.errors import UserError
+from npcskills.evaluate.metrics import knn_kl, pairwise_distances, successor_features
+from npcskills.fileio import finite_for_json
+from npcskills.rollout import BatchPolicy, Episode, run_episodes
+
+BLOCKER_POSITIONS = (0.35, 0.5, 0.65)
+BLOCKER_RADII = (0.6, 0.8, 1.0)
+BLOCKED_EPISODES = 3
+
+
+@dataclass
+class LoadedRun:
+    """A completed run directory, checked, with its policies ready to act."""
+
+    run_dir: Path
+    summary: dict[str, Any]
+    config: Any  # TrainConfig
+    saved: dict[str, Any]  # policies.pt
+    character: str
+    observation_names: tuple[str, ...]
+    expert_features: tuple[str, ...]
+    diversity_features: tuple[str, ...]
+    obs_mean: NDArray[np.float32]
+    obs_std: NDArray[np.float32]
+    _policies: Any = None
+
+    @property
+    def skills(self) -> int:
+        return int(self.saved["skills"])
+
+    def policy(self, z: int) -> BatchPolicy:
+        """Skill z's deterministic action (tanh of the mean, scaled to the bounds), batched."""
+        import torch
+
+        from npcskills.train.networks import TanhGaussianPolicies
+
+        if self._policies is None:
+            d, a = len(self.obs_mean), len(self.saved["action_names"])
+            net = TanhGaussianPolicies(self.skills, d, a, list(self.saved["hidden"]))
+            net.load_state_dict(self.saved["policies"])
+            net.eval()
+            self._policies = net
+        mean, std = torch.from_numpy(self.obs_mean), torch.from_numpy(self.obs_std)
+        low, high = self.saved["action_low"], self.saved["action_high"]
+
+        def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
+            with torch.no_grad():
+                x = (torch.from_numpy(obs) - mean) / std
+                unit = self._policies.deterministic(x)[z]  # [B, A] in [-1, 1]
+                out: NDArray[np.float32] = (low + (unit + 1) / 2 * (high - low)).numpy()
+            return out
+
+        return act
+
+    def normalise(self, states: NDArray[np.float32], names: tuple[str, ...]) -> NDArray[np.float64]:
+        cols = [self.observation_names.index(n) for n in names]
+        out = (states[:, cols] - self.obs_mean[cols]) / self.obs_std[cols]
+        return out.astype(np.float64)
+
+
+def load_run(run_dir: Path) -> LoadedRun:
+    """A completed run, or a one-line UserError saying what is missing."""
+    import torch
+
+    from npcskills.train.config import load_config
+
+    if not run_dir.is_dir():
+        raise UserError(f"{run_dir}: no such run directory")
+    summary_path = run_dir / "summary.json"
+    if not summary_path.is_file():
+        hint = (
+            " (training did not finish: resume it with npcskills train --resume)"
+            if (run_dir / "checkpoint.pt").exists()
+            else ""
+        )
+        raise UserError(f"{run_dir}: not a completed run, summary.json is missing{hint}")
+    try:
+        summary = json.loads(summary_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{summary_path}: not valid JSON ({exc})") from None
+    if summary.get("status") != "completed":
+        raise UserError(f"{summary_path}: status is {summary.get('status')!r}, not 'completed'")
+    policies_path = run_dir / "policies.pt"
+    if not policies_path.is_file():
+        raise UserError(f"{run_dir}: policies.pt is missing")
+    try:
+        saved = torch.load(policies_path, weights_only=True)
+    except Exception as exc:  # a truncated or foreign file
+        raise UserError(f"{policies_path}: cannot be read ({type(exc).__name__})") from None
+    config = load_config(run_dir / "config.yaml")
+    character = saved.get("env")
+    if character is None:
+        raise UserError(
+            f"{run_dir}: trained on a game's own data (no character), so there is no "
+            "simulator to evaluate it in"
+        )
+    names = tuple(saved["observation_names"])
+    traces_features = _traces(summary).feature_names
+    return LoadedRun(
+        run_dir=run_dir,
+        summary=summary,
+        config=config,
+        saved=saved,
+        character=str(character),
+        observation_names=names,
+        expert_features=tuple(config.expert_features or traces_features),
+        diversity_features=tuple(config.diversity_features or names),
+        obs_mean=saved["obs_mean"].numpy(),
+        obs_std=saved["obs_std"].numpy(),
+    )
+
+
+def _traces(summary: dict[str, Any]) -> Any:
+    from npcskills.data.traces import ExpertTraces
+
+    return ExpertTraces.load(summary["data"]["traces"])
+
+
+def _states(episodes: list[Episode]) -> NDArray[np.float32]:
+    return np.concatenate([e.observations for e in episodes])
+
+
+def expert_figures(run: LoadedRun) -> dict[str, Any]:
+    """The expert traces' task metric and their divergence floor (half against half)."""
+    from npcskills.envs import character_class
+
+    traces = _traces(run.summary)
+    cls = character_class(run.character)
+    ids = np.unique(traces.episode_ids)
+    per_episode = [
+        cls.trace_task_metric(traces.feature_names, traces.observations[traces.episode_ids == i])
+        for i in ids
+    ]
+    known = [m for m in per_episode if m is not None]
+    features = list(run.expert_features)
+    cols = [run.observation_names.index(n) for n in features]
+    x = (traces.columns(features) - run.obs_mean[cols]) / run.obs_std[cols]
+    first = np.isin(traces.episode_ids, ids[: len(ids) // 2])
+    floor = knn_kl(x[first], x[~first]) if 1 < len(ids) and first.sum() > 1 else None
+    return {
+        "task_metric": float(np.mean(known)) if known else None,
+        "episodes": int(len(ids)),
+        "imitation_divergence_floor": floor,
+    }
+
+
+def skill_figures(
+    run: LoadedRun, episodes: int, seed: int
+) -> tuple[list[dict[str, Any]], dict[str, Any], list[list[Episode]]]:
+    """Per-skill figures, the successor-feature distances, and the rollouts themselves."""
+    expert_x = _expert_states(run, _traces(run.summary))
+    gamma = float(run.config.gamma)
+    rollouts, rows, psi = [], [], []
+    for z in range(run.skills):
+        eps = run_episodes(run.character, run.policy(z), episodes, seed)
+        rollouts.append(eps)
+        states = _states(eps)
+        metric = [e.task_metric for e in eps]
+        style_names = list(dict.fromkeys([*run.diversity_features, *run.expert_features]))
+        rows.append(
+            {
+                "index": z,
+                "task_metric": float(np.mean(metric)),
+                "task_metric_std": float(np.std(metric)),
+                "falls": int(sum(e.fell for e in eps)),
+                "imitation_divergence": knn_kl(
+                    run.normalise(states, run.expert_features), expert_x
+                ),
+                "style": {
+                    f: float(states[:, run.observation_names.index(f)].mean()) for f in style_names
+                },
+            }
+        )
+        psi.append(
+            successor_features(
+                [run.normalise(e.observations, run.diversity_features) for e in eps], gamma
+            )
+        )
+    return rows, pairwise_distances(np.stack(psi)), rollouts
+
+
+def _expert_states(run: LoadedRun, traces: Any) -> NDArray[np.float64]:
+    features = list(run.expert_features)
+    cols = [run.observation_names.index(n) for n in features]
+    out: NDArray[np.float64] = (traces.columns(features) - run.obs_mean[cols]) / run.obs_std[cols]
+    return out
+
+
+def blocked_figures(run: LoadedRun, seed: int) -> dict[str, Any]:
+    """Success with a blocker on the straight line, over a grid of positions and sizes."""
+    if run.character != "runner":
+        raise UserError(
+            f"--blocked needs the runner (it places a blocker); this run is {run.character}"
+        )
+    settings, per_skill = [], np.zeros(run.skills)
+    for position in BLOCKER_POSITIONS:
+        for radius in BLOCKER_RADII:
+            kwargs = {"blocked": True, "blocker_position": position, "blocker_radius": radius}
+            rates = []
+            for z in range(run.skills):
+                eps = run_episodes(run.character, run.policy(z), BLOCKED_EPISODES, seed, kwargs)
+                rates.append(float(np.mean([e.info["goal_reached"] for e in eps])))
+            per_skill += np.array(rates)
+            settings.append(
+                {
+                    "position": position,
+                    "radius": radius,
+                    "per_skill_success": rates,
+                    "any": bool(max(rates) > 0.5),
+                }
+            )
+    n = len(settings)
+    return {
+        "any_skill_success": float(np.mean([s["any"] for s in settings])),
+        "per_skill_success": [float(v) for v in per_skill / n],
+        "settings": settings,
+        "episodes_per_setting": BLOCKED_EPISODES,
+    }
+
+
+def evaluate(
+    run: LoadedRun, episodes: int, seed: int, blocked: bool
+) -> tuple[dict[str, Any], list[list[Episode]]]:
+    rows, distances, rollouts = skill_figures(run, episodes, seed)
+    result: dict[str, Any] = {
+        "run_id": run.summary.get("run_id"),
+        "algorithm": run.summary["algorithm"],
+        "env": run.character,
+        "episodes": episodes,
+        "seed": seed,
+        "expert": expert_figures(run),
+        "skills": rows,
+        "successor_feature_distance": distances,
+        "expert_features": list(run.expert_features),
+        "diversity_features": list(run.diversity_features),
+    }
+    if blocked:
+        result["blocked"] = blocked_figures(run, seed)
+    return finite_for_json(result), rollouts

@@ -1,0 +1,217 @@
+"""Pictures of a run: GIFs of every skill, trajectories, style time series, training curves,
+and how the skills' ratios split the offline data. Headless: matplotlib's Agg backend and
+Pillow; MuJoCo frames need ``MUJOCO_GL=egl`` (set by the CLI before mujoco is imported)."""
+
+from __future__ import annotations
+
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image, ImageDraw
+
+from npcskills.fileio import atomic_write_bytes
+
+MAX_GIF_BYTES = 2 * 1024 * 1024
+MAX_GIF_SECONDS = 10.0
+GIF_FPS = 10
+Frame = NDArray[np.uint8]  # (H, W, 3)
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def gif_bytes(frames: Sequence[Frame], fps: int = GIF_FPS, max_bytes: int = MAX_GIF_BYTES) -> bytes:
+    """Encode ``frames`` as a looping GIF of at most ``MAX_GIF_SECONDS`` and ``max_bytes``:
+    frames past the length limit are dropped, then fewer frames per second and smaller
+    frames are tried, in that order, until the file fits."""
+    frames = list(frames)[: int(MAX_GIF_SECONDS * fps)]
+    data = b""
+    for scale in (1.0, 0.75, 0.5, 0.35, 0.25):
+        for step in (1, 2, 3):
+            images = [Image.fromarray(f) for f in frames[::step]]
+            if scale < 1.0:
+                size = (max(1, int(images[0].width * scale)), max(1, int(images[0].height * scale)))
+                images = [im.resize(size, Image.Resampling.BILINEAR) for im in images]
+            buffer = io.BytesIO()
+            images[0].save(
+                buffer,
+                format="GIF",
+                save_all=True,
+                append_images=images[1:],
+                duration=int(1000 * step / fps),
+                loop=0,
+                optimize=True,
+            )
+            data = buffer.getvalue()
+            if len(data) <= max_bytes:
+                return data
+    return data
+
+
+def label(frame: Frame, text: str, color: tuple[int, int, int] = (0, 0, 0)) -> Frame:
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    draw.rectangle((0, 0, 8 + 7 * len(text), 16), fill=(255, 255, 255))
+    draw.text((4, 2), text, fill=color)
+    return np.asarray(image)
+
+
+def side_by_side(
+    clips: Sequence[Sequence[Frame]], labels: Sequence[str], scale: float = 0.5
+) -> list[Frame]:
+    """One frame sequence with every clip in its own labelled panel (shorter clips hold
+    their last frame)."""
+    length = max(len(c) for c in clips)
+    out = []
+    for t in range(length):
+        panels = []
+        for clip, text in zip(clips, labels):
+            image = Image.fromarray(clip[min(t, len(clip) - 1)])
+            image = image.resize((int(image.width * scale), int(image.height * scale)))
+            panels.append(label(np.asarray(image), text))
+        out.append(np.concatenate(panels, axis=1))
+    return out
+
+
+def _save_figure(fig: Any, path: Path) -> None:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    _pyplot().close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def colors(n: int) -> list[Any]:
+    cmap = _pyplot().get_cmap("tab10")
+    return [cmap(i % 10) for i in range(n)]
+
+
+def runner_trajectories(
+    expert: Sequence[NDArray[np.float32]],
+    skills: Sequence[Sequence[NDArray[np.float32]]],
+    path: Path,
+    obstacles: Sequence[tuple[float, float, float]] = (),
+    title: str = "",
+) -> None:
+    """Top-down paths: expert traces (x, y) in grey, every skill in its own colour."""
+    from npcskills.envs.runner import RunnerEnv
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    w, h = RunnerEnv.arena_size
+    ax.add_patch(plt.Rectangle((0, 0), w, h, fill=False, lw=2, color="#444"))
+    ax.add_patch(plt.Circle(RunnerEnv.goal_center, RunnerEnv.goal_radius, color="#9d9", alpha=0.6))
+    for ox, oy, r in obstacles:
+        ax.add_patch(plt.Circle((ox, oy), r, color="#777"))
+    for i, xy in enumerate(expert):
+        ax.plot(
+            xy[:, 0],
+            xy[:, 1],
+            color="#999",
+            lw=1,
+            alpha=0.6,
+            label="expert traces" if i == 0 else None,
+        )
+    for z, (episodes, c) in enumerate(zip(skills, colors(len(skills)))):
+        for i, xy in enumerate(episodes):
+            ax.plot(
+                xy[:, 0],
+                xy[:, 1],
+                color=c,
+                lw=1.5,
+                alpha=0.8,
+                label=f"skill {z}" if i == 0 else None,
+            )
+    ax.set_xlim(-0.2, w + 0.2)
+    ax.set_ylim(-0.2, h + 0.2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "runner: paths of every skill")
+    ax.legend(loc="upper left", fontsize=8, ncol=2)
+    _save_figure(fig, path)
+
+
+def style_time_series(
+    series: Sequence[Sequence[NDArray[np.float32]]],
+    features: Sequence[str],
+    dt: float,
+    path: Path,
+) -> None:
+    """Per skill, each style feature over time (mean over episodes, as long as all last)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(features), 1, figsize=(7, 2.4 * len(features)), squeeze=False)
+    for z, (episodes, c) in enumerate(zip(series, colors(len(series)))):
+        length = min(len(e) for e in episodes)
+        mean = np.mean([e[:length] for e in episodes], axis=0)  # (T, F)
+        t = np.arange(length) * dt
+        for j in range(len(features)):
+            axes[j, 0].plot(t, mean[:, j], color=c, label=f"skill {z}")
+    for j, name in enumerate(features):
+        axes[j, 0].set_ylabel(name)
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=8, ncol=5, loc="upper right")
+    axes[0, 0].set_title("style features over time (mean over episodes)")
+    _save_figure(fig, path)
+
+
+def training_curves(metrics_path: Path, epsilon: float, path: Path) -> bool:
+    """KL estimate per skill with the epsilon line, imitation weights, discriminator accuracies.
+    False when the run has no loop iterations to draw."""
+    lines = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+    if not lines:
+        return False
+    plt = _pyplot()
+    skills = sum(1 for k in lines[0] if k.startswith("train/kl/"))
+    it = [m["iteration"] for m in lines]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+    for z, c in zip(range(skills), colors(skills)):
+        axes[0].plot(it, [m[f"train/kl/{z}"] for m in lines], color=c, label=f"skill {z}")
+        axes[1].plot(it, [m[f"train/imitation_weight/{z}"] for m in lines], color=c)
+    axes[0].axhline(epsilon, color="k", ls="--", lw=1, label="epsilon")
+    axes[0].set_title("KL estimate phi_z")
+    axes[1].set_title("imitation weight sigma(mu_z)")
+    for key, name in (
+        ("train/skill_accuracy", "skill"),
+        ("train/expert_accuracy", "expert vs offline"),
+    ):
+        axes[2].plot(it, [m[key] for m in lines], label=name)
+    axes[2].set_title("discriminator accuracy")
+    axes[2].set_ylim(0, 1.05)
+    for ax in axes:
+        ax.set_xlabel("outer iteration")
+    axes[0].legend(fontsize=7)
+    axes[2].legend(fontsize=7)
+    _save_figure(fig, path)
+    return True
+
+
+def ratio_split(log_eta: NDArray[np.float32], path: Path, points: int = 3000) -> None:
+    """Offline samples on the x-axis, grouped by the skill that weights them most, one line
+    per skill's ratio: how the skills share out the data."""
+    plt = _pyplot()
+    eta = np.exp(log_eta.astype(np.float64))  # (Z, N)
+    owner = eta.argmax(axis=0)
+    order = np.lexsort((-eta.max(axis=0), owner))
+    pick = order[:: max(1, len(order) // points)]
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for z, c in zip(range(len(eta)), colors(len(eta))):
+        ax.plot(np.arange(len(pick)), eta[z, pick], color=c, lw=0.8, label=f"eta_{z}")
+    bounds = np.flatnonzero(np.diff(owner[pick])) + 0.5
+    for b in bounds:
+        ax.axvline(b, color="#ccc", lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("offline samples, grouped by the skill that weights them most")
+    ax.set_ylabel("ratio eta_z")
+    ax.legend(fontsize=7, ncol=len(eta))
+    _save_figure(fig, path)

@@ -1,0 +1,133 @@
+"""``npcskills report``: one self-contained HTML page per run (images embedded, no network)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+from typing import Any
+
+from npcskills.errors import UserError
+from npcskills.fileio import atomic_write_text
+
+SECTIONS = ("config", "skills", "gifs", "plots")
+_MIME = {".gif": "image/gif", ".png": "image/png"}
+_CAPTIONS = {
+    "trajectories.png": "Paths of every skill (expert traces in grey)",
+    "trajectories_blocked.png": "Paths with a blocker on the straight line",
+    "style_series.png": "Style features over time",
+    "training_curves.png": "Training: KL estimates, imitation weights, discriminator accuracy",
+    "ratio_split.png": "How the skills' ratios split the offline data",
+}
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1100px; color: #222; }
+h1 { margin-bottom: 0; } .sub { color: #666; margin-top: .2rem; }
+table { border-collapse: collapse; margin: 1rem 0; font-size: 14px; }
+td, th { border: 1px solid #ccc; padding: 4px 8px; text-align: right; }
+th { background: #f3f3f3; } td:first-child, th:first-child { text-align: left; }
+figure { display: inline-block; margin: .5rem; vertical-align: top; }
+figcaption { font-size: 13px; color: #555; } img { max-width: 100%; border: 1px solid #ddd; }
+pre { background: #f7f7f7; padding: .8rem; overflow-x: auto; font-size: 12px; }
+"""
+
+
+def _image(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return (
+        f'<figure><img alt="{html.escape(caption)}" src="data:{_MIME[path.suffix]};base64,'
+        f'{data}"><figcaption>{html.escape(caption)}</figcaption></figure>'
+    )
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
+    out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows]
+    return "".join(out) + "</table>"
+
+
+def _num(value: Any, digits: int = 3) -> str:
+    return "n/a" if value is None else f"{value:.{digits}f}"
+
+
+def build(run_dir: Path) -> str:
+    summary_path, eval_path = run_dir / "summary.json", run_dir / "eval" / "eval.json"
+    if not summary_path.is_file():
+        raise UserError(f"{run_dir}: not a completed run, summary.json is missing")
+    if not eval_path.is_file():
+        raise UserError(f"{run_dir}: no evaluation yet; run npcskills eval {run_dir} first")
+    try:
+        summary = json.loads(summary_path.read_text())
+        result = json.loads(eval_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{run_dir}: a JSON file is damaged ({exc})") from None
+    if summary.get("status") != "completed":
+        raise UserError(f"{summary_path}: status is {summary.get('status')!r}, not 'completed'")
+    config = (run_dir / "config.yaml").read_text() if (run_dir / "config.yaml").is_file() else ""
+    style = sorted(result["skills"][0]["style"]) if result["skills"] else []
+    rows = []
+    for z, skill in enumerate(result["skills"]):
+        rows.append(
+            [
+                str(z),
+                _num(summary["kl_estimates"][z]),
+                _num(summary["imitation_weights"][z], 2),
+                f"{skill['task_metric']:.2f} ± {skill['task_metric_std']:.2f}",
+                _num(skill["imitation_divergence"], 2),
+                *(_num(skill["style"][f]) for f in style),
+            ]
+        )
+    expert = result["expert"]
+    sf = result["successor_feature_distance"]
+    facts = [
+        f"expert traces' task metric: {_num(expert['task_metric'])}; divergence floor "
+        f"(expert half against half): {_num(expert['imitation_divergence_floor'], 2)}",
+        f"successor-feature distance: mean pairwise {sf['mean_pairwise']:.3f}, "
+        f"minimum {sf['min_pairwise']:.3f}",
+        f"ratio L1 pairwise (offline): {summary['ratio_l1_pairwise']:.3f}",
+    ]
+    if "blocked" in result:
+        facts.append(
+            f"blocked runner: any-skill success {result['blocked']['any_skill_success']:.2f}"
+        )
+    if "baseline" in result:
+        b = result["baseline"]
+        facts.append(
+            f"baseline {b['algorithm']} ({b.get('run_id')}): successor-feature distance "
+            f"{b['successor_feature_distance']['mean_pairwise']:.3f}"
+        )
+    pictures = result.get("pictures", [])
+    gifs = [p for p in pictures if p.endswith(".gif")]
+    plots = [p for p in pictures if p.endswith(".png")]
+    missing = [p for p in pictures if not (run_dir / "eval" / p).is_file()]
+    if missing:
+        raise UserError(f"{run_dir / 'eval'}: {missing[0]} is listed in eval.json but missing")
+    gif_html = "".join(
+        _image(run_dir / "eval" / g, g.replace(".gif", "").replace("_", " "))
+        for g in (["skills.gif"] if "skills.gif" in gifs else [])
+        + [g for g in gifs if g != "skills.gif"]
+    )
+    plot_html = "".join(_image(run_dir / "eval" / p, _CAPTIONS.get(p, p)) for p in plots)
+    head = ["skill", "KL", "weight", "task", "imitation div.", *style]
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<title>npcskills report: {html.escape(run_dir.name)}</title>
+<style>{_STYLE}</style></head><body>
+<h1>{html.escape(run_dir.name)}</h1>
+<p class="sub">{html.escape(summary["algorithm"])} on {html.escape(str(summary["env"]))}:
+{summary["skills"]} skills, epsilon {summary["epsilon"]:g};
+evaluated over {result["episodes"]} episodes (seed {result["seed"]})</p>
+<section id="config"><h2>Config</h2><pre>{html.escape(config)}</pre></section>
+<section id="skills"><h2>Skills</h2>{_table(head, rows)}
+<ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>
+<section id="gifs"><h2>Every skill in motion</h2>{gif_html}</section>
+<section id="plots"><h2>Plots</h2>{plot_html}</section>
+</body></html>
+"""
+
+
+def write_report(run_dir: Path) -> Path:
+    page = build(run_dir)
+    path = run_dir / "report.html"
+    atomic_write_text(path, page)
+    return path
