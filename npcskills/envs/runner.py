@@ -84,6 +84,7 @@ class RunnerEnv(CharacterEnv):
         self._t = 0
         self._time_to_goal = math.inf
         self._last_dist = 0.0
+        self._trail: list[tuple[float, float]] = []  # positions drawn by render()
 
     @classmethod
     def trace_task_metric(cls, names: tuple[str, ...], states: np.ndarray) -> float | None:
@@ -135,6 +136,7 @@ class RunnerEnv(CharacterEnv):
         self._t = 0
         self._time_to_goal = math.inf
         self._last_dist = self._goal_distance()
+        self._trail = []
         return self._obs(), self._info(0.0)
 
     def _info(self, progress: float) -> dict[str, Any]:
@@ -161,6 +163,8 @@ class RunnerEnv(CharacterEnv):
 
     def step(self, action: Action) -> tuple[Obs, float, bool, bool, dict[str, Any]]:
         self.simulate(action)
+        if self.render_mode is not None and self._body is not None:
+            self._trail.append((self._body.position.x, self._body.position.y))
         self._t += 1
         dist = self._goal_distance()
         progress, self._last_dist = self._last_dist - dist, dist
@@ -195,6 +199,8 @@ class RunnerEnv(CharacterEnv):
         disc(*self.goal_center, self.goal_radius, (180, 230, 180))
         for ox, oy, r in self.obstacles:
             disc(ox, oy, r, (120, 120, 120))
+        if len(self._trail) > 1:
+            draw.line([px(x, y) for x, y in self._trail], fill=(240, 150, 110), width=2)
         if self._body is not None:
             disc(*self._body.position, self.body_radius, (220, 80, 40))
         return np.asarray(image, dtype=np.uint8)

@@ -423,7 +423,7 @@ class SkillTrainer:
         log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
-        return float(loss) / z
+        return float(loss.detach()) / z
 
     def _apply(self, name: str, loss: Tensor) -> None:
         optimizer = self.optimizers[name]
