@@ -21,7 +21,8 @@ skill_init_steps: 200
 outer_iterations: 18
 value_steps: 300
 skill_steps: 100
-policy_steps: 2000
+policy_steps: 6000
+policy_hidden: [256, 256]
 lr_mu: 10.0
 # One skill's ratios concentrated on a few samples (effective sample size 3114 of 75k) and its
 # KL kept swinging around 1.1 epsilon; clipping log eta at +-5 settled every skill.

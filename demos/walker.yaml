@@ -22,5 +22,6 @@ skill_init_steps: 200
 outer_iterations: 18
 value_steps: 300
 skill_steps: 100
-policy_steps: 2000
+policy_steps: 6000
+policy_hidden: [256, 256]
 lr_mu: 10.0

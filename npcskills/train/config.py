@@ -71,6 +71,8 @@ class TrainConfig:
     gamma: float = 0.99
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     """Hidden layer sizes of every network ([] makes them linear)."""
+    policy_hidden: list[int] | None = None
+    """Hidden layer sizes of the skill policies; null: the same as ``hidden``."""
     batch_size: int = 512
     lr: float = 3e-4
     """Adam learning rate of every network."""
@@ -252,6 +254,8 @@ def validate(config: TrainConfig) -> None:
     need(config.seed >= 0, "seed", "must be a non-negative integer")
     need(0 < config.gamma < 1, "gamma", "must be in (0, 1)")
     need(all(h >= 1 for h in config.hidden), "hidden", "must hold positive layer sizes")
+    need(config.policy_hidden is None or all(h >= 1 for h in config.policy_hidden),
+         "policy_hidden", "must hold positive layer sizes or be null")
     for key in ("batch_size", "threads", "chunk_size", "disdain_heads"):
         need(getattr(config, key) >= 1, key, "must be at least 1")
     for key in (

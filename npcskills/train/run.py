@@ -319,7 +319,7 @@ def _save_policies(run_dir: Path, config: TrainConfig, data: Any, trainer: Any) 
     meta = data.dataset.metadata
     payload = {
         "policies": trainer.policies.state_dict(),
-        "hidden": list(config.hidden),
+        "hidden": list(config.policy_hidden if config.policy_hidden is not None else config.hidden),
         "skills": config.skills,
         "obs_mean": torch.from_numpy(data.obs_mean),
         "obs_std": torch.from_numpy(data.obs_std),

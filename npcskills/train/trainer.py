@@ -67,7 +67,8 @@ class SkillTrainer:
         self.expert_value = EnsembleMLP(self.members, d, h, 1)
         self.values = EnsembleMLP(z, d, h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
-        self.policies = TanhGaussianPolicies(z, d, self.unit_actions.shape[1], h)
+        policy_hidden = list(config.policy_hidden if config.policy_hidden is not None else h)
+        self.policies = TanhGaussianPolicies(z, d, self.unit_actions.shape[1], policy_hidden)
         self.modules: dict[str, nn.Module] = {
             "state_disc": self.state_disc,
             "expert_value": self.expert_value,
