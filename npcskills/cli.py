@@ -168,6 +168,69 @@ def report_command(run_dir: Path) -> None:
     click.echo(f"wrote {write_report(run_dir)}")
 
 
+@cli.command("export")
+@click.option(
+    "--run",
+    "run_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Run directory (default: the most recent completed run under ./runs).",
+)
+@click.option("--format", "fmt", required=True, help="Asset format (onnx).")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder (default: RUN_DIR/onnx/; RUN_DIR/onnx-FLAVOR/ for another flavor).",
+)
+@click.option("--opset", type=int, help="ONNX opset (default: 13; 9 for mlagents).")
+@click.option(
+    "--flavor",
+    type=click.Choice(["native", "mlagents", "godot"]),
+    default="native",
+    show_default=True,
+    help="Tensor contract: npcskills' own, Unity ML-Agents' or Godot RL Agents'.",
+)
+@click.option("--bundle", is_flag=True, help="Also write one model of every skill (skill input).")
+def export_command(
+    run_dir: Path | None, fmt: str, out: Path | None, opset: int | None, flavor: str, bundle: bool
+) -> None:
+    """Export the skills of a trained run as engine assets, after a parity check."""
+    from npcskills.exporters import backend
+
+    export = backend(fmt)
+    from npcskills.exporters.onnx import ParityError
+
+    try:
+        result = export(run_dir, out, opset=opset, flavor=flavor, bundle=bundle)
+    except ParityError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    click.echo(f"exported {result.run_dir} ({result.flavor}, opset {result.opset}) to {result.out}")
+    for entry in result.files:
+        click.echo(
+            f"  {entry['file']:<13} sha256 {entry['sha256'][:16]}  {entry['bytes']:>8} bytes  "
+            f"parity max |diff| {entry['parity_max_abs_diff']:.2g}"
+        )
+    click.echo(f"  manifest.json lists them; npcskills.runtime.SkillSet.load('{result.out}')")
+
+
+@cli.command("demo")
+@click.argument("export_dir", type=click.Path(path_type=Path))
+@click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--gif", type=click.Path(dir_okay=False, path_type=Path), help="Write a GIF here.")
+@click.option("--blocked", is_flag=True, help="Runner only: a blocker on the straight path.")
+def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: bool) -> None:
+    """Run every exported skill in its character's simulator through onnxruntime alone."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless MuJoCo pictures; before envs load
+    from npcskills.demo import format_table, run_demo
+
+    report = run_demo(export_dir, episodes=episodes, gif=gif, blocked=blocked)
+    click.echo(format_table(report))
+    if gif is not None:
+        click.echo(f"wrote {gif} ({report.gif_bytes} bytes, {report.gif_seconds:.1f} s)")
+
+
 def main() -> None:
     """Console entry point: UserError -> one line on stderr, exit 2."""
     try:

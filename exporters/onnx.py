@@ -1,0 +1,458 @@
+"""The ONNX backend: one self-contained ``.onnx`` per skill, an optional bundle, a manifest.
+
+The graph is written node by node with ``onnx.helper`` from the run's numpy weights rather
+than traced by ``torch.onnx``: the result does not move when torch's exporter changes, needs
+no onnxscript, has no side weight files, keeps a dynamic batch axis, is byte-identical for
+the same run, and uses exactly the operators and opset chosen here (docs/asset-format.md,
+"Why the graph is built by hand").
+
+Per skill ``z`` (shapes with B the batch, D features, A actions)::
+
+    obs (B, D) -> Sub obs_mean -> Div obs_std                       normalisation
+               -> [MatMul W_z -> Add b_z -> Relu] ... -> MatMul -> Add  mean (B, A)
+               -> Tanh -> MatMul diag((high - low) / 2) -> Add (high + low) / 2 -> action
+                  (the scaling is left out when the bounds are [-1, 1]: it is the identity)
+
+The bundle splits the rows by its ``skill`` input (Equal, NonZero, Gather), runs each
+skill's layers on its own rows and puts the means back in row order (ScatterND, over NaN
+for rows with an invalid index) before the tanh, so it costs one MLP, not one per skill.
+
+Nothing is written before onnxruntime's output matches the torch policy to
+:data:`PARITY_TOLERANCE` on dataset and extreme observations (:class:`ParityError`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+from numpy.typing import NDArray
+from onnx import TensorProto, helper, numpy_helper
+
+import npcskills
+from npcskills.errors import UserError
+from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.runtime import (
+    BUNDLE_INDEX,
+    CONTRACTS,
+    FORMAT_VERSION,
+    MANIFEST,
+    METADATA_KEYS,
+    SKILL_INPUT,
+    session_options,
+)
+
+from .run import TrainedRun, latest_run, load_run
+
+DEFAULT_OPSET: dict[str, int] = {"native": 13, "godot": 13, "mlagents": 9}
+"""13 loads in Unity Sentis (opsets 7-15), onnxruntime and Godot RL Agents' onnxruntime;
+9 is what ML-Agents' own exporter writes (``SerializationSettings.onnx_opset``)."""
+MIN_OPSET, MAX_OPSET = 9, 21
+BUNDLE_MIN_OPSET = 11  # ScatterND
+PARITY_TOLERANCE = 1e-5
+"""Max |onnxruntime - torch| per unit of half action range (exactly 1e-5 for [-1, 1])."""
+PARITY_ROWS = 2000
+"""Dataset observations in the parity check (all of them when the dataset is smaller)."""
+MLAGENTS_API_VERSION = 3.0  # ModelApiVersion.MLAgents2_0 in ML-Agents' SentisModelParamLoader
+
+
+class ParityError(Exception):
+    """onnxruntime and torch disagree: the export refuses and writes nothing (exit 1)."""
+
+
+@dataclass(frozen=True)
+class BuiltModel:
+    file: str
+    skill: int | None  # None: the bundle
+    data: bytes
+    metadata: dict[str, str]
+
+
+@dataclass
+class ExportResult:
+    out: Path
+    run_dir: Path
+    flavor: str
+    opset: int
+    files: list[dict[str, Any]] = field(default_factory=list)  # the manifest's entries
+
+
+# -- the graph ------------------------------------------------------------------------------
+class _Graph:
+    """Nodes and initializers in creation order, each node named after its output."""
+
+    def __init__(self) -> None:
+        self.nodes: list[onnx.NodeProto] = []
+        self.initializers: list[TensorProto] = []
+
+    def const(self, name: str, array: NDArray[Any]) -> str:
+        self.initializers.append(numpy_helper.from_array(np.ascontiguousarray(array), name))
+        return name
+
+    def op(self, op_type: str, inputs: list[str], output: str, **attrs: Any) -> str:
+        self.nodes.append(helper.make_node(op_type, inputs, [output], name=output, **attrs))
+        return output
+
+    def scalar_output(self, name: str, value: float) -> str:
+        """A constant float [1] output (ML-Agents reads its version and sizes this way)."""
+        tensor = numpy_helper.from_array(np.array([value], dtype=np.float32), f"{name}_value")
+        return self.op("Constant", [], name, value=tensor)
+
+
+def _normalise(g: _Graph, run: TrainedRun, obs: str) -> str:
+    """(obs - obs_mean) / obs_std, (B, D): Sub and Div round exactly as torch's do, so the
+    layers see bit-identical inputs (folding 1/obs_std into the first layer's weights, one
+    node fewer, moved the actions by up to 5e-5 on extreme inputs; docs/asset-format.md)."""
+    x = g.op("Sub", [obs, g.const("obs_mean", run.obs_mean)], "obs_centred")
+    return g.op("Div", [x, g.const("obs_std", run.obs_std)], "obs_normalised")
+
+
+def _skill_mean(g: _Graph, run: TrainedRun, skill: int, x: str, prefix: str = "") -> str:
+    """Skill ``skill``'s MLP on normalised observations ``x`` (n, D) -> pre-tanh mean (n, A)."""
+    last = len(run.layers) - 1
+    for i, layer in enumerate(run.layers):
+        weight, bias = layer.weight[skill], layer.bias[skill]  # (in, out), (out,)
+        x = g.op("MatMul", [x, g.const(f"{prefix}layer{i}_weight", weight)],
+                 f"{prefix}layer{i}_matmul")
+        x = g.op("Add", [x, g.const(f"{prefix}layer{i}_bias", bias)], f"{prefix}layer{i}_out")
+        if i < last:
+            x = g.op("Relu", [x], f"{prefix}layer{i}_relu")
+    return x
+
+
+def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
+    """Every row through its own skill's MLP only: rows are split by the ``skill`` input
+    (Equal/NonZero/Gather), each skill runs on its rows, and ScatterND puts the results
+    back in row order. One MLP's work in all, whatever the number of skills."""
+    rows, means = [], []
+    for z in range(run.skills):
+        p = f"skill{z}_"
+        mask = g.op("Equal", [SKILL_INPUT, g.const(f"{p}index", np.array([z]))], f"{p}mask")
+        where = g.op("NonZero", [mask], f"{p}where")  # (1, n_z)
+        flat = g.op("Reshape", [where, g.const(f"{p}flat", np.array([-1]))], f"{p}rows")
+        picked = g.op("Gather", [x, flat], f"{p}obs", axis=0)  # (n_z, D)
+        means.append(_skill_mean(g, run, z, picked, p))  # (n_z, A)
+        rows.append(g.op("Reshape", [where, g.const(f"{p}column", np.array([-1, 1]))],
+                         f"{p}scatter_rows"))  # (n_z, 1)
+    order = g.op("Concat", rows, "rows_by_skill", axis=0)  # (n, 1), n = B if all are valid
+    by_skill = g.op("Concat", means, "means_by_skill", axis=0)  # (n, A) in that order
+    # back to row order, over a NaN (B, A): a row whose skill index is outside 0..Z-1 gets
+    # NaN actions rather than a plausible wrong one
+    rows_b = g.op("Gather", [g.op("Shape", [x], "obs_shape"), g.const("first", np.array([0]))],
+                  "batch_size")  # (1,)
+    shape = g.op("Concat", [rows_b, g.const("act_dim", np.array([run.act_dim]))], "mean_shape",
+                 axis=0)  # (2,): [B, A]
+    nan = numpy_helper.from_array(np.array([np.nan], dtype=np.float32), "nan")
+    base = g.op("ConstantOfShape", [shape], "mean_nan", value=nan)  # (B, A)
+    return g.op("ScatterND", [base, order, by_skill], "mean")
+
+
+def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
+    """The ONNX model of skill ``skill`` (None: the bundle) in ``flavor``'s contract."""
+    contract = CONTRACTS[flavor]
+    batch, dim, act = contract.batch_axis, run.obs_dim, run.act_dim
+    g = _Graph()
+    normalised = _normalise(g, run, contract.obs_input)  # (B, D)
+    if skill is None:
+        mean = _bundle_mean(g, run, normalised)
+    else:
+        mean = _skill_mean(g, run, skill, normalised)
+    inputs = [
+        helper.make_tensor_value_info(
+            contract.obs_input, TensorProto.FLOAT, [batch, dim],
+            "observations in obs.names order, the character's units",
+        )
+    ]
+    if skill is None:
+        inputs.append(helper.make_tensor_value_info(
+            SKILL_INPUT, TensorProto.INT64, [batch], "skill index of each row, 0..skill.count-1"
+        ))
+    units = "[-1, 1]" if contract.action_space == "unit" else "action.low..action.high"
+
+    def act_info(name: str) -> onnx.ValueInfoProto:
+        return helper.make_tensor_value_info(name, TensorProto.FLOAT, [batch, act],
+                                             f"actions in action.names order ({units})")
+
+    def one_info(name: str) -> onnx.ValueInfoProto:
+        return helper.make_tensor_value_info(name, TensorProto.FLOAT, [1])
+
+    if flavor == "native":
+        if np.all(run.action_low == -1.0) and np.all(run.action_high == 1.0):
+            g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
+        else:
+            unit = g.op("Tanh", [mean], "action_unit")
+            # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm
+            # in onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at
+            # batch 1024 (docs/asset-format.md); the off-diagonal zeros add exact zeros
+            half = np.diag((run.action_high - run.action_low) / 2)  # (A, A)
+            mid = (run.action_high + run.action_low) / 2  # (A,)
+            scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")
+            g.op("Add", [scaled, g.const("action_mid", mid)], contract.action_output)
+        outputs = [act_info(contract.action_output)]
+    elif flavor == "mlagents":
+        # outputs in the order of ML-Agents' ModelSerializer; both action outputs are the
+        # deterministic action (the asset is deterministic by design)
+        g.op("Tanh", [mean], contract.action_output)
+        g.scalar_output("version_number", MLAGENTS_API_VERSION)
+        g.scalar_output("memory_size", 0.0)
+        g.op("Identity", [contract.action_output], "continuous_actions")
+        g.scalar_output("continuous_action_output_shape", float(act))
+        outputs = [
+            one_info("version_number"),
+            one_info("memory_size"),
+            act_info("continuous_actions"),
+            one_info("continuous_action_output_shape"),
+            act_info(contract.action_output),
+        ]
+    elif flavor == "godot":
+        assert contract.state_input is not None
+        inputs.append(helper.make_tensor_value_info(
+            contract.state_input, TensorProto.FLOAT, [batch], "unused recurrent state (0)"
+        ))
+        g.op("Tanh", [mean], contract.action_output)
+        g.op("Identity", [contract.state_input], "state_outs")
+        outputs = [
+            act_info(contract.action_output),
+            helper.make_tensor_value_info("state_outs", TensorProto.FLOAT, [batch]),
+        ]
+    else:
+        raise UserError(f"unknown flavor '{flavor}'; known: {', '.join(CONTRACTS)}")
+    name = f"skill_{skill}" if skill is not None else "bundle"
+    graph = helper.make_graph(g.nodes, f"npcskills_{name}", inputs, outputs, g.initializers)
+    opsets = [helper.make_opsetid("", opset)]
+    model = helper.make_model(
+        graph,
+        producer_name="npcskills",
+        producer_version=npcskills.__version__,
+        opset_imports=opsets,
+        ir_version=helper.find_min_ir_version_for(opsets),
+        model_version=int(FORMAT_VERSION),
+        doc_string=_doc_string(run, skill, flavor, units),
+    )
+    metadata = _metadata(run, skill, flavor)
+    helper.set_model_props(model, metadata)
+    onnx.checker.check_model(model, full_check=True)
+    return BuiltModel(f"{name}.onnx", skill, model.SerializeToString(deterministic=True), metadata)
+
+
+def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> str:
+    c = CONTRACTS[flavor]
+    which = f"skill {skill} of {run.skills}" if skill is not None else f"all {run.skills} skills"
+    extra = f" + {SKILL_INPUT} int64 [{c.batch_axis}]" if skill is None else ""
+    return (
+        f"npcskills {which} for {run.env_id or 'a game (no npcskills character)'}, run "
+        f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {run.obs_dim}]{extra} -> "
+        f"{c.action_output} float32 [{c.batch_axis}, {run.act_dim}] in {units}: the "
+        "deterministic action, observation normalisation and action scaling inside the graph. "
+        f"Flavor {flavor}. Metadata keys: see docs/asset-format.md."
+    )
+
+
+def _f32(value: float) -> float:
+    """The shortest decimal that reads back as the same float32."""
+    return float(str(np.float32(value)))
+
+
+def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]:
+    version = re.search(r"-v(\d+)$", run.env_id or "")
+    kl: float | list[float] = (
+        run.kl_estimates[skill] if skill is not None else list(run.kl_estimates)
+    )
+    meta = {
+        "npcskills.format_version": FORMAT_VERSION,
+        "npcskills.version": npcskills.__version__,
+        "model.flavor": flavor,
+        "env.name": run.env or "",
+        "env.id": run.env_id or "",
+        "env.version": version.group(1) if version else "",
+        "obs.names": json.dumps(list(run.observation_names)),
+        "obs.dim": str(run.obs_dim),
+        "obs.mean": json.dumps([_f32(v) for v in run.obs_mean]),
+        "obs.std": json.dumps([_f32(v) for v in run.obs_std]),
+        "action.names": json.dumps(list(run.action_names)),
+        "action.dim": str(run.act_dim),
+        "action.low": json.dumps([_f32(v) for v in run.action_low]),
+        "action.high": json.dumps([_f32(v) for v in run.action_high]),
+        "action.space": CONTRACTS[flavor].action_space,
+        "control.dt": repr(run.control_dt),
+        "skill.index": str(skill) if skill is not None else BUNDLE_INDEX,
+        "skill.count": str(run.skills),
+        "skill.name": f"skill_{skill}" if skill is not None else "bundle",
+        "train.algorithm": run.algorithm,
+        "train.epsilon": repr(run.epsilon),
+        "train.kl_estimate": json.dumps(kl),
+        "train.run_id": run.run_id,
+        "train.config_sha256": run.config_sha256,
+        "data.sha256": run.data_sha256,
+    }
+    assert tuple(meta) == METADATA_KEYS, "the runtime's key list and the exporter's differ"
+    return meta
+
+
+# -- parity ---------------------------------------------------------------------------------
+def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Every skill's deterministic action in [-1, 1] from the torch policy: (Z, B, A)."""
+    import torch
+
+    from npcskills.train.networks import TanhGaussianPolicies
+
+    net = TanhGaussianPolicies(run.skills, run.obs_dim, run.act_dim, list(run.hidden))
+    net.load_state_dict(run.state_dict)
+    net.eval()
+    with torch.no_grad():
+        x = (torch.from_numpy(obs) - torch.from_numpy(run.obs_mean)) / torch.from_numpy(
+            run.obs_std
+        )
+        unit: NDArray[np.float32] = net.deterministic(x).numpy()
+    return unit
+
+
+def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
+    """Dataset rows (up to :data:`PARITY_ROWS`) and extreme inputs, each (N, D)."""
+    from npcskills.data.dataset import OfflineDataset
+
+    path = run.dataset_path
+    if path is None or not path.is_file():
+        raise UserError(
+            f"{run.run_dir}: the run's dataset {path} is gone; the parity check needs its "
+            "observations (restore it, or re-collect it by training again)"
+        )
+    data = OfflineDataset.load(path).observations.astype(np.float32)  # (N, D)
+    rows = data[np.unique(np.linspace(0, len(data) - 1, min(len(data), PARITY_ROWS)).astype(int))]
+    lo, hi = data.min(axis=0), data.max(axis=0)  # (D,)
+    mean, std, dim = run.obs_mean, run.obs_std, run.obs_dim
+    rng = np.random.default_rng(0)
+    extremes = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
+                (mean - 10 * std)[None], (mean + 10 * std)[None]]
+    for value in (lo, hi, np.full(dim, 1e3), np.full(dim, -1e3), np.full(dim, 1e6),
+                  np.full(dim, -1e6)):
+        one_at_a_time = np.tile(mean, (dim, 1))  # (D, D): column j set to the value
+        one_at_a_time[np.arange(dim), np.arange(dim)] = value
+        extremes.append(one_at_a_time)
+    extremes.append(np.where(rng.random((64, dim)) < 0.5, lo, hi))  # corners of the data box
+    for magnitude in (1e3, 1e6):
+        extremes.append(np.full((2, dim), magnitude) * np.array([[1.0], [-1.0]]))
+        extremes.append(magnitude * rng.choice([-1.0, 1.0], size=(16, dim)))
+    return {"dataset": rows, "extreme": np.concatenate(extremes).astype(np.float32)}
+
+
+def parity_tolerance(run: TrainedRun, flavor: str) -> float:
+    """:data:`PARITY_TOLERANCE` in the output's units: float32 cannot do better than a few
+    1e-8 of the half range, so bounds wider than [-1, 1] widen it in proportion."""
+    if CONTRACTS[flavor].action_space == "unit":
+        return PARITY_TOLERANCE
+    half = float(np.max((run.action_high - run.action_low) / 2))
+    return PARITY_TOLERANCE * max(1.0, half)
+
+
+def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
+                 observations: dict[str, NDArray[np.float32]]) -> float:
+    """Max |onnxruntime - torch| over ``observations``; ParityError above the tolerance."""
+    import onnxruntime as ort
+
+    contract = CONTRACTS[flavor]
+    tolerance = parity_tolerance(run, flavor)
+    session = ort.InferenceSession(built.data, sess_options=session_options(1),
+                                   providers=["CPUExecutionProvider"])
+    worst, worst_at = 0.0, ""
+    for kind, obs in observations.items():
+        skills = np.arange(run.skills)
+        if built.skill is None:  # every row under every skill
+            feed_obs, rows_skill = np.tile(obs, (run.skills, 1)), np.repeat(skills, len(obs))
+        else:
+            feed_obs, rows_skill = obs, np.full(len(obs), built.skill)
+        unit = torch_reference(run, feed_obs)  # (Z, N, A)
+        expected = unit[rows_skill, np.arange(len(feed_obs))]  # (N, A)
+        if contract.action_space == "character":
+            low, high = run.action_low, run.action_high
+            expected = low + (expected + 1.0) / 2.0 * (high - low)
+        feeds: dict[str, NDArray[Any]] = {contract.obs_input: feed_obs}
+        if built.skill is None:
+            feeds[SKILL_INPUT] = rows_skill.astype(np.int64)
+        if contract.state_input:
+            feeds[contract.state_input] = np.zeros(len(feed_obs), dtype=np.float32)
+        got = session.run([contract.action_output], feeds)[0]  # (N, A)
+        diff = np.abs(got.astype(np.float64) - expected.astype(np.float64))
+        diff[~np.isfinite(diff)] = np.inf
+        if diff.max() > worst or not np.isfinite(diff.max()):
+            row = int(np.argmax(diff.max(axis=1)))
+            worst, worst_at = float(diff.max()), f"{kind} observations, row {row}"
+    if not worst <= tolerance:
+        raise ParityError(
+            f"parity check failed: {built.file}: max |onnxruntime - torch| = {worst:.3g} > "
+            f"{tolerance:g} (on {worst_at}); nothing was written"
+        )
+    return worst
+
+
+# -- the export -----------------------------------------------------------------------------
+def export(
+    run_dir: Path | None = None,
+    out: Path | None = None,
+    *,
+    opset: int | None = None,
+    flavor: str = "native",
+    bundle: bool = False,
+    runs_root: Path = Path("runs"),
+) -> ExportResult:
+    """Export every skill of ``run_dir`` (default: the latest completed run) to ``out``."""
+    if flavor not in CONTRACTS:
+        raise UserError(f"unknown flavor '{flavor}'; known: {', '.join(CONTRACTS)}")
+    opset = DEFAULT_OPSET[flavor] if opset is None else opset
+    if not MIN_OPSET <= opset <= MAX_OPSET:
+        raise UserError(f"--opset {opset}: this exporter writes opsets {MIN_OPSET} to {MAX_OPSET}")
+    if bundle and flavor != "native":
+        raise UserError(
+            f"--bundle adds a '{SKILL_INPUT}' input that the {flavor} contract does not have; "
+            "export the bundle with --flavor native"
+        )
+    if bundle and opset < BUNDLE_MIN_OPSET:
+        raise UserError(f"--bundle needs --opset {BUNDLE_MIN_OPSET} or higher (ScatterND)")
+    run_dir = latest_run(runs_root) if run_dir is None else run_dir
+    run = load_run(run_dir)
+    if out is None:
+        out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: is a file, expected a folder")
+    models = [build_model(run, z, flavor, opset) for z in range(run.skills)]
+    if bundle:
+        models.append(build_model(run, None, flavor, opset))
+    observations = parity_observations(run)
+    parity = [check_parity(run, m, flavor, observations) for m in models]  # before any write
+    result = ExportResult(out=out, run_dir=run_dir, flavor=flavor, opset=opset)
+    for model, diff in zip(models, parity):
+        result.files.append({
+            "file": model.file,
+            "sha256": hashlib.sha256(model.data).hexdigest(),
+            "bytes": len(model.data),
+            "skill": model.skill,
+            "parity_max_abs_diff": diff,
+            "parity_tolerance": parity_tolerance(run, flavor),
+            "metadata": model.metadata,
+        })
+    manifest = {
+        "npcskills.format_version": FORMAT_VERSION,
+        "npcskills.version": npcskills.__version__,
+        "format": "onnx",
+        "flavor": flavor,
+        "opset": opset,
+        "run_id": run.run_id,
+        "env": run.env,
+        "env_id": run.env_id,
+        "skills": run.skills,
+        "parity": {
+            "tolerance_per_unit_half_range": PARITY_TOLERANCE,
+            "observations": {k: len(v) for k, v in observations.items()},
+        },
+        "files": result.files,
+    }
+    for model in models:
+        atomic_write_bytes(out / model.file, model.data)
+    atomic_write_text(out / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    return result

@@ -1,0 +1,354 @@
+"""Run exported skills with onnxruntime alone: numpy and onnxruntime, no torch, no training code.
+
+This is what a game's Python tooling (or the headless demo) loads. It is also where the
+asset contract is written down once: the format version, the metadata keys and each
+flavor's tensor names; the exporter imports them from here.
+
+- :meth:`SkillPolicy.load` opens one ``.onnx`` asset, checks its format version and
+  metadata, and exposes names and bounds; ``policy(obs)`` maps a batch ``(B, D)`` of
+  observations to actions ``(B, A)`` in the character's units, whatever the flavor.
+- :meth:`SkillSet.load` opens an export folder through its ``manifest.json`` and checks
+  every file's sha256 first.
+
+Sessions run with one intra-op thread by default (``threads=``), so a game's own worker
+threads are never competed with behind its back. Every problem with an asset (a missing or
+corrupted file, a missing metadata key, an unknown format version, observations of the
+wrong width) is a :class:`~npcskills.errors.UserError` that names the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import threading
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+from numpy.typing import NDArray
+
+from npcskills.errors import UserError
+
+FORMAT_VERSION = "1"
+"""``npcskills.format_version`` of the assets this runtime reads (and the exporter writes)."""
+
+MANIFEST = "manifest.json"
+SKILL_INPUT = "skill"
+"""The bundle's extra input: int64 ``[batch]``, the skill index of each row."""
+BUNDLE_INDEX = "all"
+"""``skill.index`` of the bundle, which holds every skill."""
+
+METADATA_KEYS: tuple[str, ...] = (
+    "npcskills.format_version",
+    "npcskills.version",
+    "model.flavor",
+    "env.name",
+    "env.id",
+    "env.version",
+    "obs.names",
+    "obs.dim",
+    "obs.mean",
+    "obs.std",
+    "action.names",
+    "action.dim",
+    "action.low",
+    "action.high",
+    "action.space",
+    "control.dt",
+    "skill.index",
+    "skill.count",
+    "skill.name",
+    "train.algorithm",
+    "train.epsilon",
+    "train.kl_estimate",
+    "train.run_id",
+    "train.config_sha256",
+    "data.sha256",
+)
+"""Every ``metadata_props`` key an asset carries (docs/asset-format.md says what each means)."""
+
+
+@dataclass(frozen=True)
+class Contract:
+    """A flavor's tensor names: what an engine's loader looks the tensors up by."""
+
+    obs_input: str
+    action_output: str
+    action_space: str  # "character": the character's units; "unit": [-1, 1]
+    batch_axis: str
+    state_input: str | None = None  # a recurrent-state placeholder the loader always feeds
+
+
+CONTRACTS: dict[str, Contract] = {
+    "native": Contract("obs", "action", "character", "batch"),
+    # Unity ML-Agents (ModelApiVersion.MLAgents2_0): obs_0 in, deterministic actions in [-1, 1]
+    "mlagents": Contract("obs_0", "deterministic_continuous_actions", "unit", "batch"),
+    # Godot RL Agents (ONNXInference.cs): obs and state_ins in, output and state_outs out
+    "godot": Contract("obs", "output", "unit", "batch_size", state_input="state_ins"),
+}
+
+
+def session_options(threads: int = 1) -> ort.SessionOptions:
+    """Explicit thread settings: ``threads`` intra-op threads, one inter-op, sequential."""
+    if threads < 1:
+        raise UserError(f"threads must be at least 1, got {threads}")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3  # errors only: a game's log is not ours to fill
+    return options
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class SkillPolicy:
+    """One exported asset: a single skill, or the bundle of every skill (``skill`` input)."""
+
+    def __init__(self, path: Path, session: ort.InferenceSession, meta: dict[str, str]) -> None:
+        self.path = path
+        self.session = session
+        self.metadata = dict(meta)
+        self._bound = threading.local()  # per thread: IOBinding and buffers (see _run)
+        where = str(path)
+        self.flavor = meta["model.flavor"]
+        if self.flavor not in CONTRACTS:
+            raise UserError(f"{where}: unknown flavor '{self.flavor}' (model.flavor)")
+        self.contract = CONTRACTS[self.flavor]
+        self.observation_names: tuple[str, ...] = tuple(_json(where, meta, "obs.names"))
+        self.action_names: tuple[str, ...] = tuple(_json(where, meta, "action.names"))
+        self.obs_dim = _int(where, meta, "obs.dim")
+        self.act_dim = _int(where, meta, "action.dim")
+        self.action_low = np.asarray(_json(where, meta, "action.low"), dtype=np.float32)  # (A,)
+        self.action_high = np.asarray(_json(where, meta, "action.high"), dtype=np.float32)  # (A,)
+        self.control_dt = _float(where, meta, "control.dt")
+        self.skill_count = _int(where, meta, "skill.count")
+        self.skill_name = meta["skill.name"]
+        self.env_name: str | None = meta["env.name"] or None
+        self.env_id: str | None = meta["env.id"] or None
+        index = meta["skill.index"]
+        self.is_bundle = index == BUNDLE_INDEX
+        self.skill_index: int | None = None if self.is_bundle else _int(where, meta, "skill.index")
+        if len(self.observation_names) != self.obs_dim:
+            raise UserError(f"{where}: obs.names has {len(self.observation_names)} names, "
+                            f"obs.dim says {self.obs_dim}")
+        if len(self.action_names) != self.act_dim or self.action_low.shape != (self.act_dim,) \
+                or self.action_high.shape != (self.act_dim,):
+            raise UserError(f"{where}: action.names, action.low and action.high must each have "
+                            f"action.dim = {self.act_dim} entries")
+        inputs = {i.name: i for i in session.get_inputs()}
+        outputs = {o.name for o in session.get_outputs()}
+        expected = {self.contract.obs_input}
+        if self.contract.state_input:
+            expected.add(self.contract.state_input)
+        if self.is_bundle:
+            expected.add(SKILL_INPUT)
+        if set(inputs) != expected or self.contract.action_output not in outputs:
+            raise UserError(f"{where}: tensors {sorted(inputs)} -> {sorted(outputs)} do not "
+                            f"match the '{self.flavor}' contract")
+        width = inputs[self.contract.obs_input].shape[-1]
+        if width != self.obs_dim:
+            raise UserError(f"{where}: the graph takes {width} observation features, "
+                            f"obs.dim says {self.obs_dim}")
+
+    @classmethod
+    def load(cls, path: str | Path, threads: int = 1) -> SkillPolicy:
+        """Open ``path`` and check that it is an npcskills asset this runtime can read."""
+        path = Path(path)
+        if not path.is_file():
+            raise UserError(f"{path}: no such file")
+        try:
+            session = ort.InferenceSession(
+                str(path), sess_options=session_options(threads), providers=["CPUExecutionProvider"]
+            )
+        except UserError:
+            raise
+        except Exception as exc:  # onnxruntime raises its own types (InvalidProtobuf, Fail, ...)
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserError(f"{path}: not a readable ONNX model ({reason[:200]})") from None
+        meta = dict(session.get_modelmeta().custom_metadata_map)
+        version = meta.get("npcskills.format_version")
+        if version is None:
+            raise UserError(f"{path}: metadata key 'npcskills.format_version' is missing "
+                            "(not an npcskills asset)")
+        if version != FORMAT_VERSION:
+            raise UserError(f"{path}: asset format version '{version}' is not supported; this "
+                            f"runtime reads version {FORMAT_VERSION}")
+        missing = [k for k in METADATA_KEYS if k not in meta]
+        if missing:
+            raise UserError(f"{path}: metadata key{'s' if len(missing) > 1 else ''} "
+                            f"{', '.join(repr(k) for k in missing)} missing")
+        return cls(path, session, meta)
+
+    def __call__(
+        self, obs: NDArray[np.floating[Any]], skills: NDArray[np.integer[Any]] | None = None
+    ) -> NDArray[np.float32]:
+        """Actions ``(B, A)`` in the character's units for observations ``(B, D)``.
+
+        A single observation ``(D,)`` gives a single action ``(A,)``. The bundle needs
+        ``skills`` ``(B,)``, one skill index per row.
+        """
+        x = np.asarray(obs, dtype=np.float32)
+        single = x.ndim == 1
+        if x.ndim not in (1, 2) or x.shape[-1] != self.obs_dim:
+            got = x.shape[-1] if x.ndim in (1, 2) else f"shape {tuple(np.shape(obs))}"
+            raise UserError(f"{self.path}: observations have {got} features; this model takes "
+                            f"{self.obs_dim} ({', '.join(self.observation_names)})")
+        rows = 1 if single else x.shape[0]
+        index = None
+        if self.is_bundle:
+            if skills is None:
+                raise UserError(f"{self.path}: the bundle needs a skill index per row (skills=)")
+            index = np.asarray(skills, dtype=np.int64).reshape(-1)  # (B,)
+            if index.shape[0] != rows:
+                raise UserError(f"{self.path}: {index.shape[0]} skill indices for "
+                                f"{rows} observations")
+            if index.size and (index.min() < 0 or index.max() >= self.skill_count):
+                raise UserError(f"{self.path}: skill indices must be in 0..{self.skill_count - 1}")
+        elif skills is not None:
+            raise UserError(f"{self.path}: holds one skill ({self.skill_name}); skills= is for "
+                            "the bundle")
+        out = self._run(x, index, rows)  # (B, A)
+        if self.contract.action_space == "unit":  # [-1, 1] -> the character's bounds
+            out = self.action_low + (out + 1.0) * 0.5 * (self.action_high - self.action_low)
+        return out[0] if single else out
+
+    def _run(
+        self, x: NDArray[np.float32], index: NDArray[np.int64] | None, rows: int
+    ) -> NDArray[np.float32]:
+        """One onnxruntime call through an IOBinding kept per thread and batch size: the
+        observations are copied into a bound buffer and the action is written into a bound
+        one. For one observation inside the quadruped's demo loop that cost about a third
+        less than ``session.run`` (measured: 21-28 us against 28-43 us, on a loaded machine)."""
+        bound = self._bound
+        if getattr(bound, "rows", None) != rows:
+            bound.obs = np.empty((rows, self.obs_dim), dtype=np.float32)  # (B, D)
+            bound.skill = np.empty(rows, dtype=np.int64)  # (B,), the bundle's
+            bound.output = np.empty((rows, self.act_dim), dtype=np.float32)  # (B, A)
+            binding = self.session.io_binding()
+            binding.bind_cpu_input(self.contract.obs_input, bound.obs)
+            if self.is_bundle:
+                binding.bind_cpu_input(SKILL_INPUT, bound.skill)
+            if self.contract.state_input:  # a placeholder the graph passes through: zeros
+                bound.state = np.zeros(rows, dtype=np.float32)
+                binding.bind_cpu_input(self.contract.state_input, bound.state)
+            if rows:
+                binding.bind_output(self.contract.action_output, "cpu", element_type=np.float32,
+                                    shape=bound.output.shape, buffer_ptr=bound.output.ctypes.data)
+            else:  # nothing to point at: let onnxruntime allocate the empty output
+                binding.bind_output(self.contract.action_output, "cpu")
+            bound.binding, bound.rows = binding, rows
+        bound.obs[...] = x
+        if index is not None:
+            bound.skill[...] = index
+        self.session.run_with_iobinding(bound.binding)
+        if rows == 0:
+            empty: NDArray[np.float32] = bound.binding.copy_outputs_to_cpu()[0]
+            return empty
+        result: NDArray[np.float32] = bound.output.copy()
+        return result
+
+    def __repr__(self) -> str:
+        return (f"SkillPolicy({self.path.name}: {self.skill_name}, {self.env_name or 'game data'}, "
+                f"obs {self.obs_dim} -> action {self.act_dim}, {self.flavor})")
+
+
+class SkillSet:
+    """Every asset of one export folder, loaded through its manifest (sha256 checked)."""
+
+    def __init__(
+        self, directory: Path, manifest: dict[str, Any], skills: Sequence[SkillPolicy],
+        bundle: SkillPolicy | None,
+    ) -> None:
+        self.directory = directory
+        self.manifest = manifest
+        self.skills = list(skills)
+        self.bundle = bundle
+
+    @classmethod
+    def load(cls, directory: str | Path, threads: int = 1) -> SkillSet:
+        directory = Path(directory)
+        path = directory / MANIFEST
+        if not path.is_file():
+            raise UserError(f"{directory}: no {MANIFEST} (not an npcskills export folder)")
+        try:
+            manifest = json.loads(path.read_text(encoding="utf-8"))
+            version = manifest["npcskills.format_version"]
+            entries = list(manifest["files"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"{path}: not a valid manifest ({type(exc).__name__}: {exc})") from None
+        if version != FORMAT_VERSION:
+            raise UserError(f"{path}: format version '{version}' is not supported; this runtime "
+                            f"reads version {FORMAT_VERSION}")
+        skills: dict[int, SkillPolicy] = {}
+        bundle = None
+        for entry in entries:
+            file = directory / str(entry.get("file"))
+            if not file.is_file():
+                raise UserError(f"{file}: listed in {MANIFEST} but missing")
+            if file_sha256(file) != entry.get("sha256"):
+                raise UserError(f"{file}: sha256 differs from {MANIFEST} (changed or corrupted)")
+            policy = SkillPolicy.load(file, threads=threads)
+            if policy.is_bundle:
+                bundle = policy
+            else:
+                assert policy.skill_index is not None
+                skills[policy.skill_index] = policy
+        if not skills:
+            raise UserError(f"{path}: lists no skill")
+        ordered = [skills[z] for z in sorted(skills)]
+        first = ordered[0]
+        for policy in ordered[1:] + ([bundle] if bundle else []):
+            if (policy.observation_names, policy.action_names, policy.env_id) != (
+                first.observation_names, first.action_names, first.env_id
+            ):
+                raise UserError(f"{policy.path}: names or env differ from {first.path.name}")
+        return cls(directory, manifest, ordered, bundle)
+
+    @property
+    def env_name(self) -> str | None:
+        return self.skills[0].env_name
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        return self.skills[0].observation_names
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        return self.skills[0].action_names
+
+    def __len__(self) -> int:
+        return len(self.skills)
+
+    def __getitem__(self, index: int) -> SkillPolicy:
+        return self.skills[index]
+
+    def __iter__(self) -> Iterator[SkillPolicy]:
+        return iter(self.skills)
+
+
+def _json(where: str, meta: dict[str, str], key: str) -> Any:
+    try:
+        return json.loads(meta[key])
+    except ValueError:
+        value = meta[key][:80]
+        raise UserError(f"{where}: metadata '{key}' is not valid JSON: {value!r}") from None
+
+
+def _int(where: str, meta: dict[str, str], key: str) -> int:
+    try:
+        return int(meta[key])
+    except ValueError:
+        raise UserError(f"{where}: metadata '{key}' is not an integer: {meta[key]!r}") from None
+
+
+def _float(where: str, meta: dict[str, str], key: str) -> float:
+    try:
+        return float(meta[key])
+    except ValueError:
+        raise UserError(f"{where}: metadata '{key}' is not a number: {meta[key]!r}") from None
