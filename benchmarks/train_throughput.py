@@ -1,9 +1,10 @@
 """Trainer speed: batched skill ensembles against a per-skill Python loop of the same math.
 
 Both variants take KL-dual value steps (Phase 1) and weighted behaviour-cloning steps on the
-runner's demo data, with |Z| skills, hidden 256x256 and batch 512 (the published settings),
-one torch thread. "batched" is ``SkillTrainer``'s own step; "loop" keeps one single-member
-network and optimizer per skill and steps them one after another. Each figure is the median
+runner's demo data, with |Z| skills and batch 512, at hidden widths 256 (the published
+size), 128 (the demos') and 32, one torch thread. "batched" is ``SkillTrainer``'s own step;
+"loop" keeps one single-member network and optimizer per skill and steps them one after
+another. Each figure is the median
 of ``--repeats`` timed blocks. Then, unless ``--skip-demos``, every demo config is trained
 end to end (data collection included unless cached) and its wall time reported.
 
@@ -45,8 +46,10 @@ def _time(fn: object, steps: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def measure(skills: int, steps: int, repeats: int) -> dict[str, object]:
-    config = load_config(DEMOS / "runner.yaml", [f"skills={skills}", "hidden=[256, 256]"])
+def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, object]:
+    config = load_config(
+        DEMOS / "runner.yaml", [f"skills={skills}", f"hidden=[{hidden}, {hidden}]"]
+    )
     torch.set_num_threads(1)
     data = prepare(config, [])
     trainer = SkillTrainer(config, data)
@@ -126,10 +129,17 @@ def main() -> None:
     parser.add_argument("--skills", type=int, default=5)
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=[256, 128, 32],
+        help="hidden widths to measure (256 is the published size)",
+    )
     parser.add_argument("--skip-demos", action="store_true")
     args = parser.parse_args()
     report: dict[str, object] = {"benchmark": "train_throughput", "threads": 1}
-    report["steps"] = measure(args.skills, args.steps, args.repeats)
+    report["steps"] = [measure(args.skills, args.steps, args.repeats, h) for h in args.hidden]
     if not args.skip_demos:
         report["demo_wall_seconds"] = demo_wall_times()
     print(json.dumps(report, indent=2))
