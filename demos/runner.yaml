@@ -25,4 +25,5 @@ outer_iterations: 12
 value_steps: 300
 skill_steps: 100
 policy_steps: 3000
+policy_hidden: [256, 256]
 lr_mu: 10.0
