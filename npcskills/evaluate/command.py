@@ -82,9 +82,7 @@ def draw(
     written.append("skills.gif")
     names = run.observation_names
     if run.character == "runner":
-        from npcskills.data.traces import ExpertTraces
-
-        traces = ExpertTraces.load(run.summary["data"]["traces"])
+        traces = run.traces
         if {"x", "y"} <= set(traces.feature_names):
             xy = traces.columns(["x", "y"])
             expert = [xy[traces.episode_ids == i] for i in np.unique(traces.episode_ids)]

@@ -48,6 +48,7 @@ class LoadedRun:
     diversity_features: tuple[str, ...]
     obs_mean: NDArray[np.float32]
     obs_std: NDArray[np.float32]
+    traces: Any  # ExpertTraces, read once
     _policies: Any = None
 
     @property
@@ -121,7 +122,7 @@ def load_run(run_dir: Path) -> LoadedRun:
             "simulator to evaluate it in"
         )
     names = tuple(saved["observation_names"])
-    traces_features = _traces(summary).feature_names
+    traces = _traces(summary)
     return LoadedRun(
         run_dir=run_dir,
         summary=summary,
@@ -129,10 +130,11 @@ def load_run(run_dir: Path) -> LoadedRun:
         saved=saved,
         character=str(character),
         observation_names=names,
-        expert_features=tuple(config.expert_features or traces_features),
+        expert_features=tuple(config.expert_features or traces.feature_names),
         diversity_features=tuple(config.diversity_features or names),
         obs_mean=saved["obs_mean"].numpy(),
         obs_std=saved["obs_std"].numpy(),
+        traces=traces,
     )
 
 
@@ -150,7 +152,7 @@ def expert_figures(run: LoadedRun) -> dict[str, Any]:
     """The expert traces' task metric and their divergence floor (half against half)."""
     from npcskills.envs import character_class
 
-    traces = _traces(run.summary)
+    traces = run.traces
     cls = character_class(run.character)
     ids = np.unique(traces.episode_ids)
     per_episode = [
@@ -174,7 +176,7 @@ def skill_figures(
     run: LoadedRun, episodes: int, seed: int
 ) -> tuple[list[dict[str, Any]], dict[str, Any], list[list[Episode]]]:
     """Per-skill figures, the successor-feature distances, and the rollouts themselves."""
-    expert_x = _expert_states(run, _traces(run.summary))
+    expert_x = _expert_states(run, run.traces)
     gamma = float(run.config.gamma)
     rollouts, rows, psi = [], [], []
     for z in range(run.skills):
