@@ -8,6 +8,7 @@ POSIX and Windows when both paths are on one file system).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import os
 import tempfile
@@ -86,3 +87,12 @@ def finite_for_json(value: Any) -> Any:
     if isinstance(value, list):
         return [finite_for_json(v) for v in value]
     return value
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """sha256 of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

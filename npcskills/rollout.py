@@ -1,6 +1,6 @@
 """Run a policy in its character's simulator: the one rollout loop that evaluation, the
-headless demos and the benchmarks share. numpy only (no torch), so a torch policy, an ONNX
-session or a scripted controller can all drive it.
+headless demos and the benchmarks share. numpy only (no torch), so a torch policy or an ONNX
+session can drive it. (Scripted controllers need their own environment: ``data.collect``.)
 
 A policy here is ``act(obs) -> actions`` on a batch: observations ``(B, D)`` float32 in, actions
 ``(B, A)`` in the character's action units out. Episodes of one call run side by side
@@ -17,7 +17,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.data.collect import episode_seeds
-from npcskills.envs.base import CharacterEnv
 
 BatchPolicy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 
@@ -32,10 +31,6 @@ class Episode:
     fell: bool
     info: dict[str, Any]  # the last step's info
     frames: list[NDArray[np.uint8]] = field(default_factory=list)  # (H, W, 3) each
-
-    @property
-    def length(self) -> int:
-        return int(self.actions.shape[0])
 
 
 def run_episodes(
@@ -103,42 +98,6 @@ def run_episodes(
     finally:
         for env in pool:
             env.close()
-
-
-def run_scripted(
-    character: str,
-    behaviour: str,
-    episodes: int,
-    seed: int = 0,
-    env_kwargs: dict[str, Any] | None = None,
-) -> list[Episode]:
-    """Rollouts of a scripted behaviour, seeded as :func:`run_episodes` seeds its episodes."""
-    from npcskills import envs
-    from npcskills.behaviours import behaviour_factory
-
-    out = []
-    for i in range(episodes):
-        env = envs.make(character, **(env_kwargs or {}))
-        env_seed, rng = episode_seeds(seed, i)
-        obs, _ = env.reset(seed=env_seed)
-        character_env = env.unwrapped
-        assert isinstance(character_env, CharacterEnv)
-        controller = behaviour_factory(character, behaviour)(character_env, rng)
-        states, acts = [obs], []
-        while True:
-            action = controller.act(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            states.append(obs)
-            acts.append(action)
-            if terminated or truncated:
-                break
-        env.close()
-        out.append(
-            Episode(
-                np.stack(states), np.stack(acts), float(info["task_metric"]), bool(terminated), info
-            )
-        )
-    return out
 
 
 def feature_means(

@@ -18,7 +18,6 @@ wrong width) is a :class:`~npcskills.errors.UserError` that names the file.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import threading
 from collections.abc import Iterator, Sequence
@@ -31,6 +30,7 @@ import onnxruntime as ort
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
+from npcskills.fileio import file_sha256
 
 FORMAT_VERSION = "1"
 """``npcskills.format_version`` of the assets this runtime reads (and the exporter writes)."""
@@ -101,10 +101,6 @@ def session_options(threads: int = 1) -> ort.SessionOptions:
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.log_severity_level = 3  # errors only: a game's log is not ours to fill
     return options
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class SkillPolicy:

@@ -19,7 +19,8 @@ from npcskills.exporters.onnx import export
 from test_training import write_config
 
 from npcskills.errors import UserError
-from npcskills.runtime import SkillPolicy, SkillSet, file_sha256
+from npcskills.fileio import file_sha256
+from npcskills.runtime import SkillPolicy, SkillSet
 
 Run = Callable[..., tuple[int, str, str]]
 REPO = Path(__file__).resolve().parent.parent

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from npcskills.errors import UserError
 from npcskills.evaluate.metrics import knn_kl, pairwise_distances, successor_features
 from npcskills.fileio import finite_for_json
-from npcskills.rollout import BatchPolicy, Episode, run_episodes
+from npcskills.rollout import BatchPolicy, Episode, feature_means, run_episodes
 
 BLOCKER_POSITIONS = (0.35, 0.5, 0.65)
 BLOCKER_RADII = (0.6, 0.8, 1.0)
@@ -194,9 +194,7 @@ def skill_figures(
                 "imitation_divergence": knn_kl(
                     run.normalise(states, run.expert_features), expert_x
                 ),
-                "style": {
-                    f: float(states[:, run.observation_names.index(f)].mean()) for f in style_names
-                },
+                "style": feature_means(eps, run.observation_names, style_names),
             }
         )
         psi.append(

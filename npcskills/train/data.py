@@ -21,6 +21,7 @@ import npcskills
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
+from npcskills.fileio import file_sha256
 from npcskills.train.config import TrainConfig
 
 
@@ -88,14 +89,6 @@ def _code_fingerprint(character: str) -> str:
     for asset in sorted(importlib.resources.files("npcskills.assets").iterdir(), key=str):
         if asset.name.endswith(".xml"):
             h.update(asset.read_bytes())
-    return h.hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
     return h.hexdigest()
 
 
