@@ -40,6 +40,7 @@ from onnx_latency import tiny_run  # noqa: E402
 from npcskills import envs  # noqa: E402
 from npcskills.behaviours import behaviour_factory  # noqa: E402
 from npcskills.data.collect import episode_seeds  # noqa: E402
+from npcskills.rundir import read_summary  # noqa: E402
 from npcskills.runtime import SkillSet  # noqa: E402
 
 Act = Callable[[np.ndarray], np.ndarray]
@@ -115,8 +116,7 @@ def main() -> None:
     args = parser.parse_args()
     given = {}
     for run_dir in args.run:
-        summary = json.loads((run_dir / "summary.json").read_text())
-        given[summary["env"]] = run_dir
+        given[read_summary(run_dir)["env"]] = run_dir
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for character in args.characters:

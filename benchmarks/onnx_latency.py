@@ -30,10 +30,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import onnxruntime as ort  # noqa: E402
-from npcskills.exporters.onnx import DEFAULT_OPSET, build_model  # noqa: E402
-from npcskills.exporters.run import TrainedRun, load_run  # noqa: E402
+from npcskills.exporters.onnx import build_model  # noqa: E402
+from npcskills.exporters.run import TrainedRun  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
+from npcskills.flavors import FLAVORS  # noqa: E402
 from npcskills.runtime import session_options  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -72,7 +73,7 @@ def bare_mlp(run: TrainedRun, skill: int = 0) -> bytes:
         [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", run.act_dim])],
         inits,
     )
-    opsets = [helper.make_opsetid("", DEFAULT_OPSET["native"])]
+    opsets = [helper.make_opsetid("", FLAVORS["native"].default_opset)]
     model = helper.make_model(graph, opset_imports=opsets,
                               ir_version=helper.find_min_ir_version_for(opsets))
     return model.SerializeToString()
@@ -111,8 +112,8 @@ def paired_ratio(a: list[float], b: list[float]) -> float:
 
 
 def measure(run: TrainedRun, blocks: int) -> dict[str, object]:
-    asset = session(build_model(run, 0, "native", DEFAULT_OPSET["native"]).data)
-    bundle = session(build_model(run, None, "native", DEFAULT_OPSET["native"]).data)
+    asset = session(build_model(run, 0, "native", FLAVORS["native"].default_opset).data)
+    bundle = session(build_model(run, None, "native", FLAVORS["native"].default_opset).data)
     bare = session(bare_mlp(run))
     rng = np.random.default_rng(0)
     results: dict[str, object] = {}
@@ -160,7 +161,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = args.run if args.run else tiny_run("runner", Path(tmp))
-        run = load_run(run_dir)
+        run = TrainedRun.from_run_dir(run_dir)
         figures = measure(run, args.blocks)
     print(json.dumps({
         "benchmark": "onnx_latency",

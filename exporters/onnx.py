@@ -18,7 +18,10 @@ skill's layers on its own rows and puts the means back in row order (ScatterND, 
 for rows with an invalid index) before the tanh, so it costs one MLP, not one per skill.
 
 Nothing is written before onnxruntime's output matches the torch policy to
-:data:`PARITY_TOLERANCE` on dataset and extreme observations (:class:`ParityError`).
+:data:`PARITY_TOLERANCE` on offline and extreme observations (:class:`ParityError`); the
+offline ones are the sample saved in the run at training time, so the dataset may be gone.
+Each flavor's tensor names, units, default opset and outputs are its record in
+:mod:`npcskills.flavors`; one builder serves them all.
 """
 
 from __future__ import annotations
@@ -36,11 +39,11 @@ from numpy.typing import NDArray
 from onnx import TensorProto, helper, numpy_helper
 
 import npcskills
-from npcskills.errors import UserError
+from npcskills.errors import ParityError, UserError
 from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.flavors import FLAVORS, Flavor, flavor_record
 from npcskills.runtime import (
     BUNDLE_INDEX,
-    CONTRACTS,
     FORMAT_VERSION,
     MANIFEST,
     METADATA_KEYS,
@@ -48,22 +51,14 @@ from npcskills.runtime import (
     session_options,
 )
 
-from .run import TrainedRun, latest_run, load_run
+from .run import TrainedRun, latest_run
 
-DEFAULT_OPSET: dict[str, int] = {"native": 13, "godot": 13, "mlagents": 9}
-"""13 loads in Unity Sentis (opsets 7-15), onnxruntime and Godot RL Agents' onnxruntime;
-9 is what ML-Agents' own exporter writes (``SerializationSettings.onnx_opset``)."""
+__all__ = ["ParityError", "build_model", "check_parity", "export", "parity_observations"]
+
 MIN_OPSET, MAX_OPSET = 9, 21
 BUNDLE_MIN_OPSET = 11  # ScatterND
 PARITY_TOLERANCE = 1e-5
 """Max |onnxruntime - torch| per unit of half action range (exactly 1e-5 for [-1, 1])."""
-PARITY_ROWS = 2000
-"""Dataset observations in the parity check (all of them when the dataset is smaller)."""
-MLAGENTS_API_VERSION = 3.0  # ModelApiVersion.MLAgents2_0 in ML-Agents' SentisModelParamLoader
-
-
-class ParityError(Exception):
-    """onnxruntime and torch disagree: the export refuses and writes nothing (exit 1)."""
 
 
 @dataclass(frozen=True)
@@ -155,7 +150,7 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
 
 def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
     """The ONNX model of skill ``skill`` (None: the bundle) in ``flavor``'s contract."""
-    contract = CONTRACTS[flavor]
+    contract = flavor_record(flavor)
     batch, dim, act = contract.batch_axis, run.obs_dim, run.act_dim
     g = _Graph()
     normalised = _normalise(g, run, contract.obs_input)  # (B, D)
@@ -173,56 +168,13 @@ def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> 
         inputs.append(helper.make_tensor_value_info(
             SKILL_INPUT, TensorProto.INT64, [batch], "skill index of each row, 0..skill.count-1"
         ))
-    units = "[-1, 1]" if contract.action_space == "unit" else "action.low..action.high"
-
-    def act_info(name: str) -> onnx.ValueInfoProto:
-        return helper.make_tensor_value_info(name, TensorProto.FLOAT, [batch, act],
-                                             f"actions in action.names order ({units})")
-
-    def one_info(name: str) -> onnx.ValueInfoProto:
-        return helper.make_tensor_value_info(name, TensorProto.FLOAT, [1])
-
-    if flavor == "native":
-        if np.all(run.action_low == -1.0) and np.all(run.action_high == 1.0):
-            g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
-        else:
-            unit = g.op("Tanh", [mean], "action_unit")
-            # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm
-            # in onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at
-            # batch 1024 (docs/asset-format.md); the off-diagonal zeros add exact zeros
-            half = np.diag((run.action_high - run.action_low) / 2)  # (A, A)
-            mid = (run.action_high + run.action_low) / 2  # (A,)
-            scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")
-            g.op("Add", [scaled, g.const("action_mid", mid)], contract.action_output)
-        outputs = [act_info(contract.action_output)]
-    elif flavor == "mlagents":
-        # outputs in the order of ML-Agents' ModelSerializer; both action outputs are the
-        # deterministic action (the asset is deterministic by design)
-        g.op("Tanh", [mean], contract.action_output)
-        g.scalar_output("version_number", MLAGENTS_API_VERSION)
-        g.scalar_output("memory_size", 0.0)
-        g.op("Identity", [contract.action_output], "continuous_actions")
-        g.scalar_output("continuous_action_output_shape", float(act))
-        outputs = [
-            one_info("version_number"),
-            one_info("memory_size"),
-            act_info("continuous_actions"),
-            one_info("continuous_action_output_shape"),
-            act_info(contract.action_output),
-        ]
-    elif flavor == "godot":
-        assert contract.state_input is not None
+    if contract.state_input is not None:
         inputs.append(helper.make_tensor_value_info(
             contract.state_input, TensorProto.FLOAT, [batch], "unused recurrent state (0)"
         ))
-        g.op("Tanh", [mean], contract.action_output)
-        g.op("Identity", [contract.state_input], "state_outs")
-        outputs = [
-            act_info(contract.action_output),
-            helper.make_tensor_value_info("state_outs", TensorProto.FLOAT, [batch]),
-        ]
-    else:
-        raise UserError(f"unknown flavor '{flavor}'; known: {', '.join(CONTRACTS)}")
+    units = "[-1, 1]" if contract.action_space == "unit" else "action.low..action.high"
+    _action(g, run, contract, mean)
+    outputs = _outputs(g, contract, batch, act, units)
     name = f"skill_{skill}" if skill is not None else "bundle"
     graph = helper.make_graph(g.nodes, f"npcskills_{name}", inputs, outputs, g.initializers)
     opsets = [helper.make_opsetid("", opset)]
@@ -241,8 +193,47 @@ def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> 
     return BuiltModel(f"{name}.onnx", skill, model.SerializeToString(deterministic=True), metadata)
 
 
+def _action(g: _Graph, run: TrainedRun, contract: Flavor, mean: str) -> str:
+    """The deterministic action from the pre-tanh mean, named ``contract.action_output``."""
+    if contract.action_space == "unit" or (
+        np.all(run.action_low == -1.0) and np.all(run.action_high == 1.0)
+    ):
+        return g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
+    unit = g.op("Tanh", [mean], "action_unit")
+    # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm in
+    # onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at batch 1024
+    # (docs/asset-format.md); the off-diagonal zeros add exact zeros
+    half = np.diag((run.action_high - run.action_low) / 2)  # (A, A)
+    mid = (run.action_high + run.action_low) / 2  # (A,)
+    scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")
+    return g.op("Add", [scaled, g.const("action_mid", mid)], contract.action_output)
+
+
+def _outputs(
+    g: _Graph, contract: Flavor, batch: str, act: int, units: str
+) -> list[onnx.ValueInfoProto]:
+    """The flavor's outputs in its order; nodes for those that are not the action itself."""
+    infos = []
+    for out in contract.outputs:
+        if out.source == "action":
+            if out.name != contract.action_output:
+                g.op("Identity", [contract.action_output], out.name)
+            infos.append(helper.make_tensor_value_info(
+                out.name, TensorProto.FLOAT, [batch, act],
+                f"actions in action.names order ({units})",
+            ))
+        elif out.source == "state":
+            assert contract.state_input is not None
+            g.op("Identity", [contract.state_input], out.name)
+            infos.append(helper.make_tensor_value_info(out.name, TensorProto.FLOAT, [batch]))
+        else:  # a constant float [1]: ML-Agents reads its version and sizes this way
+            g.scalar_output(out.name, float(act) if out.source == "act_dim" else out.value)
+            infos.append(helper.make_tensor_value_info(out.name, TensorProto.FLOAT, [1]))
+    return infos
+
+
 def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> str:
-    c = CONTRACTS[flavor]
+    c = flavor_record(flavor)
     which = f"skill {skill} of {run.skills}" if skill is not None else f"all {run.skills} skills"
     extra = f" + {SKILL_INPUT} int64 [{c.batch_axis}]" if skill is None else ""
     return (
@@ -279,7 +270,7 @@ def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]
         "action.dim": str(run.act_dim),
         "action.low": json.dumps([_f32(v) for v in run.action_low]),
         "action.high": json.dumps([_f32(v) for v in run.action_high]),
-        "action.space": CONTRACTS[flavor].action_space,
+        "action.space": flavor_record(flavor).action_space,
         "control.dt": repr(run.control_dt),
         "skill.index": str(skill) if skill is not None else BUNDLE_INDEX,
         "skill.count": str(run.skills),
@@ -300,36 +291,19 @@ def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.flo
     """Every skill's deterministic action in [-1, 1] from the torch policy: (Z, B, A)."""
     import torch
 
-    from npcskills.train.networks import TanhGaussianPolicies
-
-    net = TanhGaussianPolicies(run.skills, run.obs_dim, run.act_dim, list(run.hidden))
-    net.load_state_dict(run.state_dict)
-    net.eval()
     with torch.no_grad():
-        x = (torch.from_numpy(obs) - torch.from_numpy(run.obs_mean)) / torch.from_numpy(
-            run.obs_std
-        )
-        unit: NDArray[np.float32] = net.deterministic(x).numpy()
+        x = (torch.from_numpy(obs) - torch.tensor(run.obs_mean)) / torch.tensor(run.obs_std)
+        unit: NDArray[np.float32] = run.network.deterministic(x).numpy()
     return unit
 
 
 def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
-    """Dataset rows (up to :data:`PARITY_ROWS`) and extreme inputs, each (N, D)."""
-    from npcskills.data.dataset import OfflineDataset
-
-    path = run.dataset_path
-    if path is None or not path.is_file():
-        raise UserError(
-            f"{run.run_dir}: the run's dataset {path} is gone; the parity check needs its "
-            "observations (restore it, or re-collect it by training again)"
-        )
-    data = OfflineDataset.load(path).observations.astype(np.float32)  # (N, D)
-    rows = data[np.unique(np.linspace(0, len(data) - 1, min(len(data), PARITY_ROWS)).astype(int))]
-    lo, hi = data.min(axis=0), data.max(axis=0)  # (D,)
+    """The offline rows saved at training time and extreme inputs, each (N, D)."""
+    rows, lo, hi = run.parity_observations, run.data_low, run.data_high  # (P, D), (D,), (D,)
     mean, std, dim = run.obs_mean, run.obs_std, run.obs_dim
     rng = np.random.default_rng(0)
-    extremes = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
-                (mean - 10 * std)[None], (mean + 10 * std)[None]]
+    extremes: list[NDArray[Any]] = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
+                                    (mean - 10 * std)[None], (mean + 10 * std)[None]]
     for value in (lo, hi, np.full(dim, 1e3), np.full(dim, -1e3), np.full(dim, 1e6),
                   np.full(dim, -1e6)):
         one_at_a_time = np.tile(mean, (dim, 1))  # (D, D): column j set to the value
@@ -339,13 +313,13 @@ def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
     for magnitude in (1e3, 1e6):
         extremes.append(np.full((2, dim), magnitude) * np.array([[1.0], [-1.0]]))
         extremes.append(magnitude * rng.choice([-1.0, 1.0], size=(16, dim)))
-    return {"dataset": rows, "extreme": np.concatenate(extremes).astype(np.float32)}
+    return {"dataset": np.array(rows), "extreme": np.concatenate(extremes).astype(np.float32)}
 
 
 def parity_tolerance(run: TrainedRun, flavor: str) -> float:
     """:data:`PARITY_TOLERANCE` in the output's units: float32 cannot do better than a few
     1e-8 of the half range, so bounds wider than [-1, 1] widen it in proportion."""
-    if CONTRACTS[flavor].action_space == "unit":
+    if flavor_record(flavor).action_space == "unit":
         return PARITY_TOLERANCE
     half = float(np.max((run.action_high - run.action_low) / 2))
     return PARITY_TOLERANCE * max(1.0, half)
@@ -356,7 +330,7 @@ def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
     """Max |onnxruntime - torch| over ``observations``; ParityError above the tolerance."""
     import onnxruntime as ort
 
-    contract = CONTRACTS[flavor]
+    contract = flavor_record(flavor)
     tolerance = parity_tolerance(run, flavor)
     session = ort.InferenceSession(built.data, sess_options=session_options(1),
                                    providers=["CPUExecutionProvider"])
@@ -402,20 +376,20 @@ def export(
     runs_root: Path = Path("runs"),
 ) -> ExportResult:
     """Export every skill of ``run_dir`` (default: the latest completed run) to ``out``."""
-    if flavor not in CONTRACTS:
-        raise UserError(f"unknown flavor '{flavor}'; known: {', '.join(CONTRACTS)}")
-    opset = DEFAULT_OPSET[flavor] if opset is None else opset
+    contract = flavor_record(flavor)
+    opset = contract.default_opset if opset is None else opset
     if not MIN_OPSET <= opset <= MAX_OPSET:
         raise UserError(f"--opset {opset}: this exporter writes opsets {MIN_OPSET} to {MAX_OPSET}")
-    if bundle and flavor != "native":
+    if bundle and not contract.bundle:
         raise UserError(
             f"--bundle adds a '{SKILL_INPUT}' input that the {flavor} contract does not have; "
-            "export the bundle with --flavor native"
+            "export the bundle with a flavor that allows it: "
+            + ", ".join(f.name for f in FLAVORS.values() if f.bundle)
         )
     if bundle and opset < BUNDLE_MIN_OPSET:
         raise UserError(f"--bundle needs --opset {BUNDLE_MIN_OPSET} or higher (ScatterND)")
     run_dir = latest_run(runs_root) if run_dir is None else run_dir
-    run = load_run(run_dir)
+    run = TrainedRun.from_run_dir(run_dir)
     if out is None:
         out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
     if out.exists() and not out.is_dir():

@@ -1,24 +1,24 @@
 """A completed training run as an exporter sees it: weights as numpy arrays, names, bounds.
 
-Every backend reads a run directory through :func:`load_run`, so the checks on what a run
-holds (completed, ``policies.pt`` readable and consistent) live in one place.
+Every backend reads a run through :meth:`TrainedRun.from_run_dir`, which goes through
+:mod:`npcskills.rundir` (the only code that opens a run directory's files). The layers come
+from the policy network's own description (``TanhGaussianPolicies.mean_layers``), and the
+parity observations from the sample saved at training time, so an export never needs the
+offline dataset.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from npcskills.errors import UserError
+from npcskills.rundir import latest_run, load_completed
 
-_LAYER_KEY = re.compile(r"^body\.net\.(\d+)\.(weight|bias)$")
+__all__ = ["Layer", "TrainedRun", "latest_run"]
 
 
 @dataclass(frozen=True)
@@ -31,14 +31,14 @@ class Layer:
 
 @dataclass(frozen=True)
 class TrainedRun:
-    """What an export needs from a run directory (``policies.pt``, summary, config)."""
+    """What an export needs from a run directory."""
 
     run_dir: Path
     run_id: str
     skills: int
     hidden: tuple[int, ...]
     layers: tuple[Layer, ...]  # ReLU between layers; the last one cut to the A mean outputs
-    state_dict: dict[str, Any]  # the torch state dict, for the parity reference
+    network: Any = field(repr=False)  # the torch TanhGaussianPolicies, the parity reference
     obs_mean: NDArray[np.float32]  # (D,)
     obs_std: NDArray[np.float32]  # (D,)
     action_low: NDArray[np.float32]  # (A,)
@@ -53,7 +53,9 @@ class TrainedRun:
     kl_estimates: tuple[float, ...]
     data_sha256: str
     config_sha256: str  # sha256 of config.yaml's bytes
-    dataset_path: Path | None  # the offline dataset, for the parity observations
+    parity_observations: NDArray[np.float32]  # (P, D) offline rows saved at training time
+    data_low: NDArray[np.float32]  # (D,) the offline data's minimum per feature
+    data_high: NDArray[np.float32]  # (D,) and maximum
 
     @property
     def obs_dim(self) -> int:
@@ -63,127 +65,44 @@ class TrainedRun:
     def act_dim(self) -> int:
         return len(self.action_names)
 
-
-def latest_run(root: Path = Path("runs")) -> Path:
-    """The most recent completed run under ``root`` (by summary.json mtime, then name)."""
-    candidates = []
-    for summary in root.glob("*/summary.json") if root.is_dir() else []:
-        try:
-            status = json.loads(summary.read_text(encoding="utf-8")).get("status")
-        except (OSError, ValueError):
-            continue
-        if status == "completed" and (summary.parent / "policies.pt").is_file():
-            candidates.append((summary.stat().st_mtime, summary.parent.name, summary.parent))
-    if not candidates:
-        raise UserError(f"no completed run under {root}/; give one with --run RUN_DIR")
-    return max(candidates)[2]
-
-
-def load_run(run_dir: Path) -> TrainedRun:
-    """Read ``run_dir`` (UserError naming the file when something is missing or wrong)."""
-    import torch
-
-    summary_path, policies_path, config_path = (
-        run_dir / "summary.json",
-        run_dir / "policies.pt",
-        run_dir / "config.yaml",
-    )
-    for path in (summary_path, policies_path, config_path):
-        if not path.is_file():
-            raise UserError(f"{run_dir}: not a completed run directory (no {path.name})")
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-    except ValueError as exc:
-        raise UserError(f"{summary_path}: not valid JSON ({exc})") from None
-    if summary.get("status") != "completed":
-        status = summary.get("status")
-        raise UserError(f"{summary_path}: the run is not completed (status {status!r})")
-    try:
-        payload = torch.load(policies_path, weights_only=True)
-    except Exception as exc:  # a truncated or foreign file: torch raises many kinds
-        raise UserError(f"{policies_path}: cannot be read ({type(exc).__name__}: {exc})") from None
-    missing = [
-        k
-        for k in ("policies", "hidden", "skills", "obs_mean", "obs_std", "action_low",
-                  "action_high", "observation_names", "action_names", "control_dt", "env",
-                  "algorithm", "epsilon", "kl_estimates", "data_sha256")
-        if k not in payload
-    ]
-    if missing:
-        raise UserError(f"{policies_path}: missing {', '.join(missing)}")
-    state = {k: v.detach().cpu() for k, v in payload["policies"].items()}
-    act_dim = len(payload["action_names"])
-    layers = _layers(policies_path, state, act_dim)
-    env = payload["env"]
-    env_id = payload.get("env_id")
-    if env is not None and env_id is None:
-        from npcskills.envs import env_id as make_env_id
-
-        env_id = make_env_id(env)
-    dataset = (summary.get("data") or {}).get("dataset")
-    run = TrainedRun(
-        run_dir=run_dir,
-        run_id=str(summary.get("run_id") or run_dir.name),
-        skills=int(payload["skills"]),
-        hidden=tuple(int(h) for h in payload["hidden"]),
-        layers=layers,
-        state_dict=state,
-        obs_mean=payload["obs_mean"].numpy().astype(np.float32),
-        obs_std=payload["obs_std"].numpy().astype(np.float32),
-        action_low=payload["action_low"].numpy().astype(np.float32),
-        action_high=payload["action_high"].numpy().astype(np.float32),
-        observation_names=tuple(payload["observation_names"]),
-        action_names=tuple(payload["action_names"]),
-        control_dt=float(payload["control_dt"]),
-        env=env,
-        env_id=env_id,
-        algorithm=str(payload["algorithm"]),
-        epsilon=float(payload["epsilon"]),
-        kl_estimates=tuple(float(v) for v in payload["kl_estimates"]),
-        data_sha256=str(payload["data_sha256"]),
-        config_sha256=hashlib.sha256(config_path.read_bytes()).hexdigest(),
-        dataset_path=Path(dataset) if dataset else None,
-    )
-    _check_shapes(policies_path, run)
-    return run
-
-
-def _layers(where: Path, state: dict[str, Any], act_dim: int) -> tuple[Layer, ...]:
-    found: dict[int, dict[str, NDArray[np.float32]]] = {}
-    for key, tensor in state.items():
-        match = _LAYER_KEY.match(key)
-        if match is None:
-            raise UserError(f"{where}: unexpected policy parameter '{key}'")
-        found.setdefault(int(match.group(1)), {})[match.group(2)] = tensor.numpy().astype(
-            np.float32
+    @classmethod
+    def from_run_dir(cls, run_dir: Path) -> TrainedRun:
+        """Read ``run_dir`` (UserError naming the file when something is missing or wrong)."""
+        run = load_completed(run_dir)
+        saved = run.policies
+        network = saved.network()
+        layers = tuple(
+            Layer(np.ascontiguousarray(w.numpy(), dtype=np.float32),
+                  np.ascontiguousarray(b.numpy(), dtype=np.float32))
+            for w, b in network.mean_layers()
         )
-    layers = []
-    for index in sorted(found):
-        weight, bias = found[index]["weight"], found[index]["bias"]  # (Z, in, out), (Z, 1, out)
-        layers.append(Layer(weight, bias[:, 0, :]))
-    if not layers:
-        raise UserError(f"{where}: the policies hold no layers")
-    last = layers[-1]
-    # the last layer outputs [mean, log_std]; the deterministic action needs the mean only
-    layers[-1] = Layer(
-        np.ascontiguousarray(last.weight[:, :, :act_dim]),
-        np.ascontiguousarray(last.bias[:, :act_dim]),
-    )
-    return tuple(layers)
+        env_id = saved.env_id
+        if saved.env is not None and env_id is None:
+            from npcskills.envs import env_id as make_env_id
 
-
-def _check_shapes(where: Path, run: TrainedRun) -> None:
-    sizes = [run.obs_dim, *run.hidden, run.act_dim]
-    got = [run.layers[0].weight.shape[1], *(layer.weight.shape[2] for layer in run.layers)]
-    if got != sizes or any(layer.weight.shape[0] != run.skills for layer in run.layers):
-        raise UserError(f"{where}: layer sizes {got} do not match the names and hidden {sizes}")
-    for name, array, size in (
-        ("obs_mean", run.obs_mean, run.obs_dim),
-        ("obs_std", run.obs_std, run.obs_dim),
-        ("action_low", run.action_low, run.act_dim),
-        ("action_high", run.action_high, run.act_dim),
-    ):
-        if array.shape != (size,):
-            raise UserError(f"{where}: {name} has shape {array.shape}, expected ({size},)")
-    if len(run.kl_estimates) != run.skills:
-        raise UserError(f"{where}: {len(run.kl_estimates)} KL estimates for {run.skills} skills")
+            env_id = make_env_id(saved.env)
+        return cls(
+            run_dir=run_dir,
+            run_id=run.run_id,
+            skills=saved.skills,
+            hidden=saved.hidden,
+            layers=layers,
+            network=network,
+            obs_mean=saved.obs_mean,
+            obs_std=saved.obs_std,
+            action_low=saved.action_low,
+            action_high=saved.action_high,
+            observation_names=saved.observation_names,
+            action_names=saved.action_names,
+            control_dt=saved.control_dt,
+            env=saved.env,
+            env_id=env_id,
+            algorithm=saved.algorithm,
+            epsilon=saved.epsilon,
+            kl_estimates=saved.kl_estimates,
+            data_sha256=saved.data_sha256,
+            config_sha256=run.config_sha256,
+            parity_observations=saved.parity_observations,
+            data_low=saved.data_low,
+            data_high=saved.data_high,
+        )

@@ -1,8 +1,9 @@
 """The ``npcskills`` command line.
 
-User mistakes (:class:`~npcskills.errors.UserError`) print one line, ``error: ...``, and
-exit with status 2; click's own usage errors also exit 2. Heavy modules are imported inside
-the commands, so ``npcskills --help`` stays fast.
+Every expected failure is an :class:`~npcskills.errors.NpcskillsError` that carries its exit
+status (user mistakes 2, a diverged run or a failed parity check 1, Ctrl-C 130); :func:`main`
+maps them in one place to one line on stderr. click's own usage errors also exit 2. Heavy
+modules are imported inside the commands, so ``npcskills --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from pathlib import Path
 import click
 
 from npcskills import __version__
-from npcskills.errors import UserError
+from npcskills.errors import NpcskillsError, UserError
+from npcskills.flavors import FLAVORS
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -113,16 +115,9 @@ def train_command(
     quiet: bool,
 ) -> None:
     """Learn the skills described by CONFIG (a YAML file)."""
-    from npcskills.train.run import Diverged, Interrupted, skills_table, train
+    from npcskills.train.run import skills_table, train
 
-    try:
-        result = train(config, overrides, out=out, resume=resume, quiet=quiet)
-    except Interrupted as exc:
-        click.echo(str(exc), err=True)
-        sys.exit(130)
-    except Diverged as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(1)
+    result = train(config, overrides, out=out, resume=resume, quiet=quiet)
     summary = result.summary
     click.echo(f"run directory: {result.run_dir}")
     click.echo(
@@ -181,13 +176,19 @@ def report_command(run_dir: Path) -> None:
     type=click.Path(file_okay=False, path_type=Path),
     help="Output folder (default: RUN_DIR/onnx/; RUN_DIR/onnx-FLAVOR/ for another flavor).",
 )
-@click.option("--opset", type=int, help="ONNX opset (default: 13; 9 for mlagents).")
+@click.option(
+    "--opset",
+    type=int,
+    help="ONNX opset (default: "
+    + "; ".join(f"{f.default_opset} for {f.name}" for f in FLAVORS.values())
+    + ").",
+)
 @click.option(
     "--flavor",
-    type=click.Choice(["native", "mlagents", "godot"]),
+    type=click.Choice(list(FLAVORS)),
     default="native",
     show_default=True,
-    help="Tensor contract: npcskills' own, Unity ML-Agents' or Godot RL Agents'.",
+    help="Tensor contract: " + "; ".join(f"{f.name}: {f.description}" for f in FLAVORS.values()),
 )
 @click.option("--bundle", is_flag=True, help="Also write one model of every skill (skill input).")
 def export_command(
@@ -197,13 +198,7 @@ def export_command(
     from npcskills.exporters import backend
 
     export = backend(fmt)
-    from npcskills.exporters.onnx import ParityError
-
-    try:
-        result = export(run_dir, out, opset=opset, flavor=flavor, bundle=bundle)
-    except ParityError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(1)
+    result = export(run_dir, out, opset=opset, flavor=flavor, bundle=bundle)
     click.echo(f"exported {result.run_dir} ({result.flavor}, opset {result.opset}) to {result.out}")
     for entry in result.files:
         click.echo(
@@ -232,11 +227,11 @@ def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: boo
 
 
 def main() -> None:
-    """Console entry point: UserError -> one line on stderr, exit 2."""
+    """Console entry point: every expected failure -> one line on stderr, its exit status."""
     try:
         cli.main(standalone_mode=False)
-    except UserError as exc:
-        click.echo(f"error: {exc}", err=True)
+    except NpcskillsError as exc:
+        click.echo(f"{exc.prefix}{exc}", err=True)
         sys.exit(exc.exit_code)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)

@@ -1,8 +1,9 @@
 """Run exported skills with onnxruntime alone: numpy and onnxruntime, no torch, no training code.
 
 This is what a game's Python tooling (or the headless demo) loads. It is also where the
-asset contract is written down once: the format version, the metadata keys and each
-flavor's tensor names; the exporter imports them from here.
+asset contract is written down once: the format version and the metadata keys (each
+flavor's tensor names are its record in :mod:`npcskills.flavors`); the exporter imports
+them from here.
 
 - :meth:`SkillPolicy.load` opens one ``.onnx`` asset, checks its format version and
   metadata, and exposes names and bounds; ``policy(obs)`` maps a batch ``(B, D)`` of
@@ -21,7 +22,6 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from npcskills.errors import UserError
 from npcskills.fileio import file_sha256
+from npcskills.flavors import FLAVORS
 
 FORMAT_VERSION = "1"
 """``npcskills.format_version`` of the assets this runtime reads (and the exporter writes)."""
@@ -71,26 +72,6 @@ METADATA_KEYS: tuple[str, ...] = (
 """Every ``metadata_props`` key an asset carries (docs/asset-format.md says what each means)."""
 
 
-@dataclass(frozen=True)
-class Contract:
-    """A flavor's tensor names: what an engine's loader looks the tensors up by."""
-
-    obs_input: str
-    action_output: str
-    action_space: str  # "character": the character's units; "unit": [-1, 1]
-    batch_axis: str
-    state_input: str | None = None  # a recurrent-state placeholder the loader always feeds
-
-
-CONTRACTS: dict[str, Contract] = {
-    "native": Contract("obs", "action", "character", "batch"),
-    # Unity ML-Agents (ModelApiVersion.MLAgents2_0): obs_0 in, deterministic actions in [-1, 1]
-    "mlagents": Contract("obs_0", "deterministic_continuous_actions", "unit", "batch"),
-    # Godot RL Agents (ONNXInference.cs): obs and state_ins in, output and state_outs out
-    "godot": Contract("obs", "output", "unit", "batch_size", state_input="state_ins"),
-}
-
-
 def session_options(threads: int = 1) -> ort.SessionOptions:
     """Explicit thread settings: ``threads`` intra-op threads, one inter-op, sequential."""
     if threads < 1:
@@ -113,9 +94,9 @@ class SkillPolicy:
         self._bound = threading.local()  # per thread: IOBinding and buffers (see _run)
         where = str(path)
         self.flavor = meta["model.flavor"]
-        if self.flavor not in CONTRACTS:
+        if self.flavor not in FLAVORS:
             raise UserError(f"{where}: unknown flavor '{self.flavor}' (model.flavor)")
-        self.contract = CONTRACTS[self.flavor]
+        self.contract = FLAVORS[self.flavor]
         self.observation_names: tuple[str, ...] = tuple(_json(where, meta, "obs.names"))
         self.action_names: tuple[str, ...] = tuple(_json(where, meta, "action.names"))
         self.obs_dim = _int(where, meta, "obs.dim")

@@ -18,7 +18,7 @@ import onnxruntime as ort
 import pytest
 import torch
 from npcskills.exporters.onnx import export
-from npcskills.exporters.run import load_run
+from npcskills.exporters.run import TrainedRun
 from test_training import write_config
 
 from npcskills.data.dataset import OfflineDataset
@@ -238,7 +238,7 @@ def test_bad_export_options_are_one_line_errors(
 def test_a_game_data_run_has_an_empty_env(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model
 
-    run = dataclasses.replace(load_run(run_dir), env=None, env_id=None)
+    run = dataclasses.replace(TrainedRun.from_run_dir(run_dir), env=None, env_id=None)
     meta = build_model(run, 0, "native", 13).metadata
     assert (meta["env.name"], meta["env.id"], meta["env.version"]) == ("", "", "")
 
@@ -247,7 +247,7 @@ def test_a_game_data_run_has_an_empty_env(run_dir: Path) -> None:
 def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
     from npcskills.exporters.onnx import build_model, check_parity, parity_observations
 
-    run = load_run(run_dir)
+    run = TrainedRun.from_run_dir(run_dir)
     built = build_model(run, None if opset >= 11 else 0, "native", opset)
     onnx.checker.check_model(onnx.load_from_string(built.data), full_check=True)
     assert check_parity(run, built, "native", parity_observations(run)) <= 1e-5
@@ -256,7 +256,8 @@ def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
 def test_bounds_other_than_unit_are_scaled_inside_the_graph(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model, check_parity, parity_observations
 
-    run = dataclasses.replace(load_run(run_dir), action_low=np.array([-2.0, 0.0], np.float32),
+    run = dataclasses.replace(TrainedRun.from_run_dir(run_dir),
+                              action_low=np.array([-2.0, 0.0], np.float32),
                               action_high=np.array([3.0, 10.0], np.float32))
     built = build_model(run, 1, "native", 13)
     weights = {t.name for t in onnx.load_from_string(built.data).graph.initializer}

@@ -5,7 +5,7 @@ a human player), the character's named *styles* (different routes or gaits that 
 set could rediscover), ``random`` (smoothed random actions) and ``mixed``, the default
 offline dataset: per episode, one behaviour drawn with the weights of :data:`MIXED_WEIGHTS`:
 mostly styles and random play, with a small unlabeled share of expert episodes so that the
-offline data covers the expert's states (ALGORITHM.md, "Coverage").
+offline data covers the expert's states (docs/method.md, "Coverage").
 """
 
 from __future__ import annotations

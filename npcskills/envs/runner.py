@@ -5,7 +5,8 @@ pymunk, no gravity. The character is a disc pushed by a force (the action, two n
 ``max_force / drag`` (2 m/s by default). Walls bound the arena; static circular obstacles
 are a constructor argument, and ``blocked=True`` puts one more (the *blocker*) on the
 straight line from the centre of the start region to the goal: the robustness experiment
-of ALGORITHM.md needs it. Observations do not show obstacles (neither did the expert's).
+(``npcskills eval --blocked``, docs/evaluation.md) needs it. Observations do not show
+obstacles (neither did the expert's).
 
 Features: ``x, y`` (m, arena frame, origin at the lower-left corner), ``vx, vy`` (m/s),
 ``goal_dx, goal_dy`` (goal centre minus position, m).
@@ -16,7 +17,7 @@ it first did in ``info["time_to_goal"]`` (inf until then). The reward is the pro
 towards the goal (m) plus 1 on first arrival.
 
 Why not terminate at the goal: a terminal cuts an episode's discounted occupancy short, and
-the DICE ratios (ALGORITHM.md) then move weight from goal-reaching episodes to the endless
+the DICE ratios (docs/method.md) then move weight from goal-reaching episodes to the endless
 random ones: measured, the expert ratio of random play rose from 0.4 to 1.6 as training went
 on. A game's NPC that reaches its goal also waits there rather than vanishing.
 """

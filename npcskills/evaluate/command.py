@@ -14,10 +14,11 @@ from npcskills.evaluate.evaluation import (
     BLOCKER_RADII,
     LoadedRun,
     evaluate,
-    load_run,
+    load_for_eval,
 )
 from npcskills.fileio import atomic_write_bytes, atomic_write_text
 from npcskills.rollout import Episode, run_episodes
+from npcskills.rundir import EVAL_DIR
 
 GIF_FRAMES = 100
 
@@ -26,8 +27,8 @@ def run_eval(
     run_dir: Path, episodes: int, seed: int, baseline: Path | None, blocked: bool
 ) -> tuple[dict[str, Any], str]:
     """Evaluate ``run_dir`` (and ``baseline`` on the same seeds); returns eval.json and a table."""
-    run = load_run(run_dir)
-    other = load_run(baseline) if baseline is not None else None
+    run = load_for_eval(run_dir)
+    other = load_for_eval(baseline) if baseline is not None else None
     if other is not None and other.character != run.character:
         raise _mismatch(run, other)
     import torch
@@ -36,7 +37,7 @@ def run_eval(
     result, rollouts = evaluate(run, episodes, seed, blocked)
     if other is not None:
         result["baseline"], _ = evaluate(other, episodes, seed, blocked)
-    out = run_dir / "eval"
+    out = run_dir / EVAL_DIR
     result["pictures"] = draw(run, rollouts, out, seed, blocked)
     atomic_write_text(out / "eval.json", json.dumps(result, indent=2) + "\n")
     return result, table(result)
@@ -123,13 +124,10 @@ def draw(
         pictures.style_time_series(series, features, cls.control_dt, out / "style_series.png")
         written.append("style_series.png")
     if pictures.training_curves(
-        run.run_dir / "metrics.jsonl", run.summary["epsilon"], out / "training_curves.png"
+        run.run.metrics(), run.summary["epsilon"], out / "training_curves.png"
     ):
         written.append("training_curves.png")
-    import torch
-
-    state = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["trainer"]
-    pictures.ratio_split(state["log_eta"].numpy(), out / "ratio_split.png")
+    pictures.ratio_split(run.run.ratios().log_eta, out / "ratio_split.png")
     written.append("ratio_split.png")
     return written
 

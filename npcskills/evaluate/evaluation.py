@@ -1,7 +1,7 @@
 """``npcskills eval``: run every skill of a run in its simulator and measure it.
 
 Everything is measured on the same seeds for every skill (and for a ``--baseline`` run), so
-the skills start from the same initial states. Figures (ALGORITHM.md, "In rollouts"):
+the skills start from the same initial states. Figures (docs/evaluation.md):
 
 - task metric per skill (mean and std over episodes), beside the expert traces' own figure;
 - imitation divergence: kNN estimate of KL(rollout states || expert states) on the
@@ -16,7 +16,6 @@ the skills start from the same initial states. Figures (ALGORITHM.md, "In rollou
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from npcskills.errors import UserError
 from npcskills.evaluate.metrics import knn_kl, pairwise_distances, successor_features
 from npcskills.fileio import finite_for_json
 from npcskills.rollout import BatchPolicy, Episode, feature_means, run_episodes
+from npcskills.rundir import CompletedRun, load_completed
 
 BLOCKER_POSITIONS = (0.35, 0.5, 0.65)
 BLOCKER_RADII = (0.6, 0.8, 1.0)
@@ -36,12 +36,9 @@ BLOCKED_EPISODES = 3
 
 @dataclass
 class LoadedRun:
-    """A completed run directory, checked, with its policies ready to act."""
+    """A completed run (read through :mod:`npcskills.rundir`) with its policies ready to act."""
 
-    run_dir: Path
-    summary: dict[str, Any]
-    config: Any  # TrainConfig
-    saved: dict[str, Any]  # policies.pt
+    run: CompletedRun
     character: str
     observation_names: tuple[str, ...]
     expert_features: tuple[str, ...]
@@ -49,31 +46,39 @@ class LoadedRun:
     obs_mean: NDArray[np.float32]
     obs_std: NDArray[np.float32]
     traces: Any  # ExpertTraces, read once
-    _policies: Any = None
+    _network: Any = None
+
+    @property
+    def run_dir(self) -> Path:
+        return self.run.path
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return self.run.summary
+
+    @property
+    def config(self) -> Any:  # TrainConfig
+        return self.run.config
 
     @property
     def skills(self) -> int:
-        return int(self.saved["skills"])
+        return self.run.policies.skills
 
     def policy(self, z: int) -> BatchPolicy:
         """Skill z's deterministic action (tanh of the mean, scaled to the bounds), batched."""
         import torch
 
-        from npcskills.train.networks import TanhGaussianPolicies
-
-        if self._policies is None:
-            d, a = len(self.obs_mean), len(self.saved["action_names"])
-            net = TanhGaussianPolicies(self.skills, d, a, list(self.saved["hidden"]))
-            net.load_state_dict(self.saved["policies"])
-            net.eval()
-            self._policies = net
+        if self._network is None:
+            self._network = self.run.policies.network()
+        net = self._network
         mean, std = torch.from_numpy(self.obs_mean), torch.from_numpy(self.obs_std)
-        low, high = self.saved["action_low"], self.saved["action_high"]
+        low = torch.from_numpy(np.array(self.run.policies.action_low))
+        high = torch.from_numpy(np.array(self.run.policies.action_high))
 
         def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
             with torch.no_grad():
                 x = (torch.from_numpy(obs) - mean) / std
-                unit = self._policies.deterministic(x)[z]  # [B, A] in [-1, 1]
+                unit = net.deterministic(x)[z]  # [B, A] in [-1, 1]
                 out: NDArray[np.float32] = (low + (unit + 1) / 2 * (high - low)).numpy()
             return out
 
@@ -85,63 +90,29 @@ class LoadedRun:
         return out.astype(np.float64)
 
 
-def load_run(run_dir: Path) -> LoadedRun:
-    """A completed run, or a one-line UserError saying what is missing."""
-    import torch
+def load_for_eval(run_dir: Path) -> LoadedRun:
+    """A completed run that has a simulator, or a one-line UserError saying what is missing."""
+    from npcskills.data.traces import ExpertTraces
 
-    from npcskills.train.config import load_config
-
-    if not run_dir.is_dir():
-        raise UserError(f"{run_dir}: no such run directory")
-    summary_path = run_dir / "summary.json"
-    if not summary_path.is_file():
-        hint = (
-            " (training did not finish: resume it with npcskills train --resume)"
-            if (run_dir / "checkpoint.pt").exists()
-            else ""
-        )
-        raise UserError(f"{run_dir}: not a completed run, summary.json is missing{hint}")
-    try:
-        summary = json.loads(summary_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{summary_path}: not valid JSON ({exc})") from None
-    if summary.get("status") != "completed":
-        raise UserError(f"{summary_path}: status is {summary.get('status')!r}, not 'completed'")
-    policies_path = run_dir / "policies.pt"
-    if not policies_path.is_file():
-        raise UserError(f"{run_dir}: policies.pt is missing")
-    try:
-        saved = torch.load(policies_path, weights_only=True)
-    except Exception as exc:  # a truncated or foreign file
-        raise UserError(f"{policies_path}: cannot be read ({type(exc).__name__})") from None
-    config = load_config(run_dir / "config.yaml")
-    character = saved.get("env")
-    if character is None:
+    run = load_completed(run_dir)
+    saved = run.policies
+    if saved.env is None:
         raise UserError(
             f"{run_dir}: trained on a game's own data (no character), so there is no "
             "simulator to evaluate it in"
         )
-    names = tuple(saved["observation_names"])
-    traces = _traces(summary)
+    traces = ExpertTraces.load(run.traces_path)
+    names = saved.observation_names
     return LoadedRun(
-        run_dir=run_dir,
-        summary=summary,
-        config=config,
-        saved=saved,
-        character=str(character),
+        run=run,
+        character=saved.env,
         observation_names=names,
-        expert_features=tuple(config.expert_features or traces.feature_names),
-        diversity_features=tuple(config.diversity_features or names),
-        obs_mean=saved["obs_mean"].numpy(),
-        obs_std=saved["obs_std"].numpy(),
+        expert_features=tuple(run.config.expert_features or traces.feature_names),
+        diversity_features=tuple(run.config.diversity_features or names),
+        obs_mean=np.array(saved.obs_mean),
+        obs_std=np.array(saved.obs_std),
         traces=traces,
     )
-
-
-def _traces(summary: dict[str, Any]) -> Any:
-    from npcskills.data.traces import ExpertTraces
-
-    return ExpertTraces.load(summary["data"]["traces"])
 
 
 def _states(episodes: list[Episode]) -> NDArray[np.float32]:

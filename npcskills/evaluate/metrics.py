@@ -1,4 +1,4 @@
-"""The figures of an evaluation, as plain numpy functions (ALGORITHM.md, "How to tell").
+"""The figures of an evaluation, as plain numpy functions (docs/evaluation.md).
 
 - :func:`knn_kl`: a k-nearest-neighbour estimate of KL(P || Q) from samples
   (Wang, Kulkarni and Verdu 2009, "Divergence estimation for multidimensional densities via

@@ -5,7 +5,6 @@ Pillow; MuJoCo frames need ``MUJOCO_GL=egl`` (set by the CLI before mujoco is im
 from __future__ import annotations
 
 import io
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -165,10 +164,9 @@ def style_time_series(
     _save_figure(fig, path)
 
 
-def training_curves(metrics_path: Path, epsilon: float, path: Path) -> bool:
-    """KL estimate per skill with the epsilon line, imitation weights, discriminator accuracies.
-    False when the run has no loop iterations to draw."""
-    lines = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+def training_curves(lines: list[dict[str, float]], epsilon: float, path: Path) -> bool:
+    """KL estimate per skill with the epsilon line, imitation weights, discriminator accuracies,
+    from the rows of ``metrics.jsonl``. False when the run has no loop iterations to draw."""
     if not lines:
         return False
     plt = _pyplot()

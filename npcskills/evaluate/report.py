@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from npcskills import rundir
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text
 
@@ -51,19 +52,15 @@ def _num(value: Any, digits: int = 3) -> str:
 
 
 def build(run_dir: Path) -> str:
-    summary_path, eval_path = run_dir / "summary.json", run_dir / "eval" / "eval.json"
-    if not summary_path.is_file():
-        raise UserError(f"{run_dir}: not a completed run, summary.json is missing")
+    summary = rundir.read_summary(run_dir)
+    config = rundir.read_config_text(run_dir)
+    eval_path = run_dir / rundir.EVAL_DIR / "eval.json"
     if not eval_path.is_file():
         raise UserError(f"{run_dir}: no evaluation yet; run npcskills eval {run_dir} first")
     try:
-        summary = json.loads(summary_path.read_text())
-        result = json.loads(eval_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{run_dir}: a JSON file is damaged ({exc})") from None
-    if summary.get("status") != "completed":
-        raise UserError(f"{summary_path}: status is {summary.get('status')!r}, not 'completed'")
-    config = (run_dir / "config.yaml").read_text() if (run_dir / "config.yaml").is_file() else ""
+        result = json.loads(eval_path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UserError(f"{eval_path}: not valid JSON ({exc})") from None
     style = sorted(result["skills"][0]["style"]) if result["skills"] else []
     rows = []
     for z, skill in enumerate(result["skills"]):

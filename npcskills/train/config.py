@@ -20,8 +20,7 @@ from typing import Any, Union
 import yaml
 
 from npcskills.errors import UserError
-
-ALGORITHMS = ("doi", "smodice", "bc")
+from npcskills.train.algorithms import ALGORITHMS
 
 
 @dataclass
@@ -49,7 +48,7 @@ class DataConfig:
 
 @dataclass
 class TrainConfig:
-    """Everything a training run depends on (ALGORITHM.md names the symbols)."""
+    """Everything a training run depends on (docs/method.md names the symbols)."""
 
     algorithm: str = "doi"
     """doi: diverse skills under KL constraints; smodice: every skill an independent SMODICE
@@ -109,6 +108,10 @@ class TrainConfig:
     """torch intra-op threads (fixed, so that runs are reproducible)."""
     chunk_size: int = 16384
     """Rows per chunk in full-dataset passes."""
+
+    def policy_layers(self) -> list[int]:
+        """The skill policies' hidden sizes: ``policy_hidden``, or ``hidden`` when null."""
+        return list(self.policy_hidden if self.policy_hidden is not None else self.hidden)
 
 
 # -- reading -----------------------------------------------------------------------------------

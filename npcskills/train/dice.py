@@ -1,4 +1,4 @@
-"""The DICE arithmetic of ALGORITHM.md as plain tensor functions.
+"""The DICE arithmetic of docs/method.md as plain tensor functions.
 
 Shapes: ``Z`` skills (or ensemble members), ``B`` a minibatch, ``N`` the whole dataset.
 Every function here is pure, so the tabular exactness test can call it directly.
@@ -23,7 +23,7 @@ def kl_dual_loss(e: Tensor, initial_value: Tensor, gamma: float) -> Tensor:
     """The KL dual per row: (1 - gamma) * mean V(s0) + logsumexp_batch(e) - log(batch).
 
     e: [Z, B] advantages, initial_value: [Z, B0] values of initial states -> [Z].
-    logsumexp, never log(mean(exp(e))), which overflows (ALGORITHM.md, Phase 0 step 3).
+    logsumexp, never log(mean(exp(e))), which overflows (docs/method.md, step 2).
     """
     batch = e.shape[-1]
     return (1.0 - gamma) * initial_value.mean(dim=-1) + torch.logsumexp(e, dim=-1) - math.log(batch)

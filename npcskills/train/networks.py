@@ -2,7 +2,7 @@
 
 A ``VectorizedLinear`` holds ``[Z, in, out]`` weights and maps ``[Z, B, in]`` to
 ``[Z, B, out]`` with one batched matmul (the CORL "vectorised linear" layer), so |Z| skills
-cost one kernel launch per layer instead of |Z| (ALGORITHM.md, "Cost").
+cost one kernel launch per layer instead of |Z| (docs/method.md, "What is computed").
 """
 
 from __future__ import annotations
@@ -51,6 +51,15 @@ class EnsembleMLP(nn.Module):
         out: Tensor = self.net(x)
         return out
 
+    def linear_layers(self) -> list[tuple[Tensor, Tensor]]:
+        """Every linear layer in order as ``(weight [Z, in, out], bias [Z, out])``, ReLU
+        between consecutive ones: what an exporter needs to rebuild the network."""
+        return [
+            (layer.weight.detach(), layer.bias.detach()[:, 0, :])
+            for layer in self.net
+            if isinstance(layer, VectorizedLinear)
+        ]
+
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 ACTION_EPS = 1e-3  # dataset actions at the bounds are pulled in by this much before atanh
@@ -66,6 +75,25 @@ class TanhGaussianPolicies(nn.Module):
         super().__init__()
         self.body = EnsembleMLP(members, obs_dim, hidden, 2 * act_dim)
         self.act_dim = act_dim
+
+    @classmethod
+    def from_state(
+        cls, members: int, obs_dim: int, act_dim: int, hidden: list[int],
+        state: dict[str, Tensor],
+    ) -> TanhGaussianPolicies:
+        """The policies rebuilt from saved weights, in eval mode (the one place that does)."""
+        net = cls(members, obs_dim, act_dim, hidden)
+        net.load_state_dict(state)
+        net.eval()
+        return net
+
+    def mean_layers(self) -> list[tuple[Tensor, Tensor]]:
+        """The layers of the deterministic action's pre-tanh mean: every linear layer, the
+        last one cut to its first ``act_dim`` outputs (the rest are the log std)."""
+        layers = self.body.linear_layers()
+        weight, bias = layers[-1]
+        layers[-1] = (weight[:, :, : self.act_dim], bias[:, : self.act_dim])
+        return layers
 
     def distribution(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         out = self.body(obs)  # [Z, B, 2A]

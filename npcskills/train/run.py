@@ -1,18 +1,11 @@
-"""A training run on disk: run directory, checkpoints, resume, Ctrl-C, metrics and summary.
+"""A training run: start or resume, checkpoints, Ctrl-C, metrics and the summary.
 
-Run directory layout:
-- ``config.yaml``    the resolved config (loading it back gives the same config)
-- ``checkpoint.pt``  the trainer's whole state at the last phase end / outer iteration
-                     (``torch.load(weights_only=True)``), written atomically
-- ``metrics.jsonl``  one line per outer iteration (and per phase of the baselines)
-- ``train.log``      what happened, in words
-- ``policies.pt``    the skill policies with everything the export needs
-- ``summary.json``   the figures of the finished run (``status: completed``)
+The run directory's files are :mod:`npcskills.rundir`'s: this module says what goes into
+them and when, that one how they are named, written and read.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import signal
 import sys
@@ -26,26 +19,15 @@ from typing import Any
 import numpy as np
 
 import npcskills
-from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_bytes, atomic_write_text, finite_for_json
-from npcskills.train.config import TrainConfig, dump_yaml, load_config, to_dict
+from npcskills import rundir
+from npcskills.errors import Diverged, Interrupted, UserError
+from npcskills.fileio import finite_for_json
+from npcskills.train.config import TrainConfig, load_config, to_dict
+
+__all__ = ["Diverged", "Interrupted", "RunResult", "skills_table", "train"]
 
 COVERAGE_ACCURACY = 0.99
 """Expert-vs-offline accuracy at or above which the traces count as not covered."""
-
-
-class Interrupted(Exception):
-    """Ctrl-C: a checkpoint was written; the run can be resumed."""
-
-    def __init__(self, run_dir: Path) -> None:
-        super().__init__(
-            f"interrupted; checkpoint written. Resume with: npcskills train --resume {run_dir}"
-        )
-        self.run_dir = run_dir
-
-
-class Diverged(Exception):
-    """Training stopped on a NaN or exploding loss."""
 
 
 @dataclass
@@ -88,10 +70,8 @@ def train(
     """Start (or resume) a run and train it to the end."""
     if resume is not None:
         run_dir = resume
-        saved = run_dir / "config.yaml"
-        if not saved.is_file():
-            raise UserError(f"{run_dir}: not a run directory (no config.yaml)")
-        config = load_config(saved)
+        config = rundir.read_config(run_dir)
+        saved = run_dir / rundir.CONFIG
         if config_path is not None or overrides:
             asked = (
                 load_config(config_path, overrides)
@@ -103,16 +83,16 @@ def train(
                 raise UserError(
                     f"--resume {run_dir}: the config differs from the run's at '{diff}'"
                 )
-        if (run_dir / "summary.json").is_file():
+        if rundir.is_completed(run_dir):
             raise UserError(f"{run_dir}: this run is already completed")
-        if not (run_dir / "checkpoint.pt").is_file():
+        if not rundir.checkpoint_path(run_dir).is_file():
             raise UserError(f"{run_dir}: no checkpoint to resume from")
     else:
         if config_path is None:
             raise UserError("give a CONFIG file (or --resume RUN_DIR)")
         config = load_config(config_path, overrides)
         run_dir = out if out is not None else default_run_dir(config)
-        if (run_dir / "config.yaml").exists():
+        if rundir.has_run(run_dir):
             raise UserError(
                 f"{run_dir}: already holds a run; use --resume {run_dir} or another --out"
             )
@@ -122,7 +102,7 @@ def train(
             raise UserError(
                 f"{run_dir}: cannot create the run directory ({exc.strerror})"
             ) from None
-        atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
+        rundir.write_config(run_dir, config)
     return _train_in(run_dir, config, resume is not None, quiet)
 
 
@@ -136,10 +116,9 @@ def _first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") ->
 
 
 def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -> RunResult:
-    log = _Log(run_dir / "train.log", quiet)
+    log = _Log(rundir.log_path(run_dir), quiet)
     started = time.perf_counter()
     _setup_torch(config)
-    import torch
     from tqdm import tqdm
 
     from npcskills.train.data import prepare
@@ -156,22 +135,18 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
         f"expert features {list(data.expert_features)}"
     )
     trainer = SkillTrainer(config, data)
-    checkpoint = run_dir / "checkpoint.pt"
+    checkpoint = rundir.checkpoint_path(run_dir)
     previous_seconds = 0.0
     if resuming:
-        state = torch.load(checkpoint, weights_only=True)
-        trainer.load_state_dict(state["trainer"])
-        previous_seconds = float(state["wall_seconds"])
+        state, previous_seconds = rundir.load_checkpoint(run_dir)
+        trainer.load_state_dict(state)
         log(f"resumed from {checkpoint} at phase {trainer.phase}, iteration {trainer.iteration}")
     warned = {"coverage": False}
 
     def save() -> None:
-        buffer = io.BytesIO()
         wall = previous_seconds + time.perf_counter() - started
-        torch.save({"trainer": trainer.state_dict(), "wall_seconds": wall}, buffer)
-        atomic_write_bytes(checkpoint, buffer.getvalue())
-        lines = "".join(json.dumps(m, sort_keys=True) + "\n" for m in trainer.history)
-        atomic_write_text(run_dir / "metrics.jsonl", lines)
+        rundir.save_checkpoint(run_dir, trainer.state_dict(), wall)
+        rundir.write_metrics(run_dir, trainer.history)
 
     bar = tqdm(
         total=trainer.total_steps(),
@@ -236,8 +211,12 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
         raise Interrupted(run_dir)
     wall = previous_seconds + time.perf_counter() - started
     summary = build_summary(config, data, trainer, wall, run_dir)
-    _save_policies(run_dir, config, data, trainer)
-    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    rundir.write_policies(run_dir, saved_policies(config, data, trainer))
+    rundir.write_ratios(
+        run_dir,
+        rundir.Ratios(trainer.log_eta.numpy(), trainer.log_eta_expert.numpy()),
+    )
+    rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
     log(f"completed in {wall:.1f} s")
     return RunResult(run_dir, summary)
 
@@ -312,32 +291,32 @@ def build_summary(
     return finite
 
 
-def _save_policies(run_dir: Path, config: TrainConfig, data: Any, trainer: Any) -> None:
-    """Everything an export needs, without the trainer: weights, normalisation, names, bounds."""
-    import torch
-
+def saved_policies(config: TrainConfig, data: Any, trainer: Any) -> rundir.SavedPolicies:
+    """Everything an export needs, without the trainer: weights, normalisation, names,
+    bounds, and the parity sample of offline observations."""
     meta = data.dataset.metadata
-    payload = {
-        "policies": trainer.policies.state_dict(),
-        "hidden": list(config.policy_hidden if config.policy_hidden is not None else config.hidden),
-        "skills": config.skills,
-        "obs_mean": torch.from_numpy(data.obs_mean),
-        "obs_std": torch.from_numpy(data.obs_std),
-        "action_low": torch.tensor(meta.action_low, dtype=torch.float32),
-        "action_high": torch.tensor(meta.action_high, dtype=torch.float32),
-        "observation_names": list(meta.observation_names),
-        "action_names": list(meta.action_names),
-        "control_dt": meta.control_dt,
-        "env": config.character or meta.env,
-        "env_id": meta.extra.get("env_id"),
-        "algorithm": config.algorithm,
-        "epsilon": config.epsilon,
-        "kl_estimates": [float(v) for v in trainer.kl_estimates()],
-        "data_sha256": data.data_sha256,
-    }
-    buffer = io.BytesIO()
-    torch.save(payload, buffer)
-    atomic_write_bytes(run_dir / "policies.pt", buffer.getvalue())
+    rows, low, high = rundir.parity_sample(data.dataset.observations)
+    return rundir.SavedPolicies(
+        skills=config.skills,
+        hidden=tuple(config.policy_layers()),
+        state_dict=trainer.policies.state_dict(),
+        obs_mean=np.array(data.obs_mean, dtype=np.float32),
+        obs_std=np.array(data.obs_std, dtype=np.float32),
+        action_low=np.array(meta.action_low, dtype=np.float32),
+        action_high=np.array(meta.action_high, dtype=np.float32),
+        observation_names=tuple(meta.observation_names),
+        action_names=tuple(meta.action_names),
+        control_dt=float(meta.control_dt),
+        env=config.character or meta.env,
+        env_id=meta.extra.get("env_id"),
+        algorithm=config.algorithm,
+        epsilon=config.epsilon,
+        kl_estimates=tuple(float(v) for v in trainer.kl_estimates()),
+        data_sha256=data.data_sha256,
+        parity_observations=rows,
+        data_low=low,
+        data_high=high,
+    )
 
 
 def skills_table(summary: dict[str, Any]) -> str:

@@ -2,7 +2,8 @@
 
 One flat class. Its position in the schedule (``phase``, ``step``, ``iteration``) is part of
 its state, so :meth:`state_dict` taken between any two gradient steps resumes exactly.
-Symbols follow ALGORITHM.md. Shapes: ``N`` offline transitions, ``T`` expert states,
+Symbols follow docs/method.md; what differs between algorithms is their record in
+:mod:`npcskills.train.algorithms`. Shapes: ``N`` offline transitions, ``T`` expert states,
 ``Z`` skills, ``M`` expert-value members (1, or Z for ``smodice``), ``K`` discriminator
 heads, ``B`` a minibatch, ``D`` observation width, ``E``/``Dv`` expert/diversity widths.
 """
@@ -20,11 +21,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from npcskills.train import dice
+from npcskills.train.algorithms import ALGORITHMS, PHASES
 from npcskills.train.config import TrainConfig
 from npcskills.train.data import PreparedData
 from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
 
-PHASES = ("discriminator", "expert_value", "skill_init", "loop", "policy", "done")
+__all__ = ["PHASES", "SkillTrainer", "StepReport", "TrainingDiverged", "kmeans_labels"]
+
 LOSS_LIMIT = 1e8
 MU_LIMIT = 5.0  # |mu_z| bound: sigma(mu) in [0.0067, 0.9933], so R_z / sigma(mu) stays finite
 
@@ -43,6 +46,7 @@ class StepReport:
 class SkillTrainer:
     def __init__(self, config: TrainConfig, data: PreparedData) -> None:
         self.config = config
+        self.algorithm = ALGORITHMS[config.algorithm]
         torch.manual_seed(config.seed)
         self.generator = torch.Generator().manual_seed(config.seed + 1)
         ds = data.dataset
@@ -62,13 +66,14 @@ class SkillTrainer:
         n, d = self.obs.shape
         z, h = config.skills, list(config.hidden)
         self.n = n
-        self.members = z if config.algorithm == "smodice" else 1
+        self.members = z if self.algorithm.member_per_skill else 1
         self.state_disc = EnsembleMLP(1, len(data.expert_columns), h, 1)
         self.expert_value = EnsembleMLP(self.members, d, h, 1)
         self.values = EnsembleMLP(z, d, h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
-        policy_hidden = list(config.policy_hidden if config.policy_hidden is not None else h)
-        self.policies = TanhGaussianPolicies(z, d, self.unit_actions.shape[1], policy_hidden)
+        self.policies = TanhGaussianPolicies(
+            z, d, self.unit_actions.shape[1], config.policy_layers()
+        )
         self.modules: dict[str, nn.Module] = {
             "state_disc": self.state_disc,
             "expert_value": self.expert_value,
@@ -84,7 +89,7 @@ class SkillTrainer:
         self.reward_expert = torch.zeros(n)  # [N], R_E(s) = D(Pi_E(s))
         self.log_eta_expert = torch.zeros(self.members, n)  # [M, N]
         self.log_eta = torch.zeros(z, n)  # [Z, N]
-        self.phase, self.step, self.iteration = "discriminator", 0, 0
+        self.phase, self.step, self.iteration = self.algorithm.phases[0], 0, 0
         self.expert_accuracy = math.nan
         self.history: list[dict[str, float]] = []
         self.skill_labels: Tensor | None = None  # [N] k-means partition, for skill_init
@@ -92,31 +97,29 @@ class SkillTrainer:
         self._recent: list[float] = []
 
     # -- schedule ----------------------------------------------------------------------------
-    def total_steps(self) -> int:
+    def phase_steps(self, phase: str) -> int:
+        """Gradient steps of ``phase`` over the whole run."""
         c = self.config
-        doi = c.algorithm == "doi"
-        loop = c.outer_iterations * (c.value_steps + c.skill_steps) + c.skill_init_steps
-        return c.discriminator_steps + c.expert_value_steps + (loop if doi else 0) + c.policy_steps
+        return {
+            "discriminator": c.discriminator_steps,
+            "expert_value": c.expert_value_steps,
+            "skill_init": c.skill_init_steps,
+            "loop": c.outer_iterations * (c.value_steps + c.skill_steps),
+            "policy": c.policy_steps,
+        }[phase]
+
+    def total_steps(self) -> int:
+        return sum(self.phase_steps(p) for p in self.algorithm.phases)
 
     def steps_done(self) -> int:
         c = self.config
         done = 0
-        order = ["discriminator", "expert_value", "skill_init", "loop", "policy"]
-        sizes = {
-            "discriminator": c.discriminator_steps,
-            "expert_value": c.expert_value_steps,
-            "skill_init": c.skill_init_steps if c.algorithm == "doi" else 0,
-            "loop": c.outer_iterations * (c.value_steps + c.skill_steps)
-            if c.algorithm == "doi"
-            else 0,
-            "policy": c.policy_steps,
-        }
-        for phase in order:
+        for phase in self.algorithm.phases:
             if phase == self.phase:
                 if phase == "loop":
                     done += self.iteration * (c.value_steps + c.skill_steps)
                 return done + self.step
-            done += sizes[phase]
+            done += self.phase_steps(phase)
         return done
 
     def run(
@@ -139,21 +142,21 @@ class SkillTrainer:
                     self._report(self._discriminator_step(), on_step)
                     continue
                 self._finish_discriminator()
-                self._enter("expert_value")
+                self._enter_next()
             elif self.phase == "expert_value":
                 if self.step < c.expert_value_steps:
                     self._report(self._expert_value_step(), on_step)
                     continue
                 self._finish_expert_value()
-                self._enter("skill_init" if c.algorithm == "doi" else "policy")
+                self._enter_next()
             elif self.phase == "skill_init":
                 if self.step < c.skill_init_steps:
                     self._report(self._skill_init_step(), on_step)
                     continue
-                self._enter("loop")
+                self._enter_next()
             elif self.phase == "loop":
                 if self.iteration >= c.outer_iterations:
-                    self._enter("policy")
+                    self._enter_next()
                 elif self.step < c.value_steps:
                     self._report(self._value_step(), on_step)
                     if self.step == c.value_steps:
@@ -172,12 +175,12 @@ class SkillTrainer:
                 if self.step < c.policy_steps:
                     self._report(self._policy_step(), on_step)
                     continue
-                self._enter("done")
+                self._enter_next()
             on_boundary()
         return True
 
-    def _enter(self, phase: str) -> None:
-        self.phase, self.step = phase, 0
+    def _enter_next(self) -> None:
+        self.phase, self.step = self.algorithm.next_phase(self.phase), 0
         self._recent = []
 
     def _report(self, loss: float, on_step: Callable[[StepReport], None]) -> None:
@@ -281,28 +284,31 @@ class SkillTrainer:
     def _finish_expert_value(self) -> None:
         reward = self.reward_expert.expand(self.members, -1)
         self.log_eta_expert = self._all_log_ratios(self.expert_value, reward)
-        if self.config.algorithm == "smodice":
+        start = self.algorithm.skill_ratios
+        if start == "members":
             self.log_eta = self.log_eta_expert.clone()
-        elif self.config.algorithm == "bc":
+        elif start == "uniform":
             self.log_eta = torch.zeros_like(self.log_eta)
         else:
             self.log_eta = self.log_eta_expert.expand_as(self.log_eta).clone()
+        if self.algorithm.doi_loop:
             self._warm_start_values()
 
     @torch.no_grad()
     def _warm_start_values(self) -> None:
         """Start every V_z at V_E: the skills begin as the SMODICE expert, and the loop only
-        has to move each one as far as its diversity reward asks (ALGORITHM.md: warm start)."""
+        has to move each one as far as its diversity reward asks (docs/method.md: warm start)."""
         for name, param in self.values.named_parameters():
             param.copy_(dict(self.expert_value.named_parameters())[name].expand_as(param))
 
     # -- the DOI loop ------------------------------------------------------------------------
     def imitation_weights(self) -> Tensor:
-        if self.config.algorithm == "doi":
-            if self.config.imitation_weight is not None:
-                return torch.full_like(self.mu, self.config.imitation_weight)
+        fixed = self.algorithm.imitation_weight
+        if fixed is None:
+            fixed = self.config.imitation_weight
+        if fixed is None:
             return torch.sigmoid(self.mu)
-        return torch.full_like(self.mu, 1.0 if self.config.algorithm == "smodice" else 0.0)
+        return torch.full_like(self.mu, fixed)
 
     @torch.no_grad()
     def skill_log_probs(self, states: Tensor) -> Tensor:
@@ -376,7 +382,7 @@ class SkillTrainer:
     @torch.no_grad()
     def kl_estimates(self) -> Tensor:
         """phi_z against the expert ratios; for smodice against the members' mean ratio."""
-        if self.config.algorithm == "smodice":
+        if self.algorithm.kl_reference == "members_mean":
             reference = torch.logsumexp(self.log_eta, dim=0) - math.log(len(self.log_eta))
         else:
             reference = self.log_eta_expert[0]
@@ -410,7 +416,7 @@ class SkillTrainer:
     @torch.no_grad()
     def skill_accuracy(self) -> float:
         """sum_z 1/|Z| mean_N[eta_z * 1(argmax q(.|s) = z)] (1 = the skills are told apart)."""
-        if self.config.algorithm != "doi":
+        if not self.algorithm.doi_loop:
             return math.nan
         guess = torch.logsumexp(self.skill_log_probs(self.obs), dim=0).argmax(dim=-1)  # [N]
         hit = F.one_hot(guess, self.config.skills).T.float()  # [Z, N]
