@@ -22,6 +22,33 @@ def cli() -> None:
     """Learn distinct NPC skills offline from recorded expert play."""
 
 
+@cli.command("init")
+@click.argument("character", default="runner", metavar="[CHARACTER]")
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    default="demo.yaml",
+    show_default=True,
+    type=click.Path(path_type=Path),
+    help="Where to write the config.",
+)
+@click.option("--force", is_flag=True, help="Overwrite OUT if it exists.")
+def init_command(character: str, out: Path, force: bool) -> None:
+    """Write a commented starter config for CHARACTER (runner, walker, quadruped, or custom).
+
+    A built-in character's starter is its demo and trains as is in a few minutes;
+    `custom` is for a studio's own dataset and traces (character: null).
+
+    \b
+    Example: npcskills init runner -o demo.yaml && npcskills train demo.yaml
+    """
+    from npcskills.train.starter import write_starter
+
+    write_starter(character, out, force=force)
+    click.echo(f"wrote {out}; train it with: npcskills train {out}")
+
+
 @cli.command("envs")
 def envs_command() -> None:
     """List the characters with their observation features and actions."""

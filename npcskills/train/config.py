@@ -64,21 +64,25 @@ class TrainConfig:
     """Built-in character the data comes from (needed to collect and to evaluate); null for
     a game's own files, whose metadata then supplies names and bounds."""
     data: DataConfig = field(default_factory=DataConfig)
+    """Where the offline dataset and the expert traces come from."""
     expert_features: list[str] | None = None
     """Pi_E, what the imitation constraint sees; null: every feature the traces carry."""
     diversity_features: list[str] | None = None
     """Pi_D, what the skill discriminator sees; null: every observation feature."""
     gamma: float = 0.99
+    """Discount factor of the value functions."""
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     """Hidden layer sizes of every network ([] makes them linear)."""
     policy_hidden: list[int] | None = None
     """Hidden layer sizes of the skill policies; null: the same as ``hidden``."""
     batch_size: int = 512
+    """Minibatch size of every gradient step."""
     lr: float = 3e-4
     """Adam learning rate of every network."""
     discriminator_steps: int = 1000
     """Phase 0: state-discriminator gradient steps."""
     gradient_penalty: float = 10.0
+    """Weight of the state discriminator's gradient penalty."""
     expert_value_steps: int = 1000
     """Phase 0: expert value (KL dual) gradient steps."""
     skill_init_steps: int = 200
