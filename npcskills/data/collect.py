@@ -88,11 +88,16 @@ def collect(
     start = time.perf_counter()
     from tqdm import tqdm
 
+    from npcskills.progress import stderr_is_terminal
+
+    bar_on = progress and stderr_is_terminal()
+    if progress and not bar_on:  # a file or a pipe: one line, not every refresh of a bar
+        print(f"collect {character}/{behaviour}: {episodes} episodes", file=sys.stderr)
     bar = tqdm(
         total=episodes,
         unit="ep",
         desc=f"collect {character}/{behaviour}",
-        disable=not progress,
+        disable=not bar_on,
         file=sys.stderr,
         dynamic_ncols=True,
     )

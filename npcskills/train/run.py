@@ -70,11 +70,12 @@ class _Log:
     def __init__(self, path: Path, quiet: bool) -> None:
         self.path, self.quiet = path, quiet
 
-    def __call__(self, message: str, warn: bool = False) -> None:
+    def __call__(self, message: str, warn: bool = False, echo: bool = True) -> None:
+        """Append to train.log; print on stderr unless quiet (or ``echo`` is false)."""
         stamp = datetime.now(timezone.utc).strftime("%H:%M:%S")
         with open(self.path, "a", encoding="utf-8") as f:
             f.write(f"{stamp} {'WARNING ' if warn else ''}{message}\n")
-        if warn or not self.quiet:
+        if warn or (echo and not self.quiet):
             print(("warning: " if warn else "") + message, file=sys.stderr)
 
 
@@ -142,6 +143,7 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
     import torch
     from tqdm import tqdm
 
+    from npcskills.progress import stderr_is_terminal
     from npcskills.train.data import prepare
     from npcskills.train.trainer import SkillTrainer, TrainingDiverged
 
@@ -173,10 +175,15 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
         lines = "".join(json.dumps(m, sort_keys=True) + "\n" for m in trainer.history)
         atomic_write_text(run_dir / "metrics.jsonl", lines)
 
+    # On a terminal a bar; redirected, one line per phase end and outer iteration instead
+    # (train.log gets those lines either way).
+    bar_on = not quiet and stderr_is_terminal()
+    total = trainer.total_steps()
+    log(f"training: {total} gradient steps, from step {trainer.steps_done()}", echo=not bar_on)
     bar = tqdm(
-        total=trainer.total_steps(),
+        total=total,
         initial=trainer.steps_done(),
-        disable=quiet,
+        disable=not bar_on,
         file=sys.stderr,
         dynamic_ncols=True,
         unit="step",
@@ -195,7 +202,28 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
                 )
                 bar.set_postfix_str(f"KL [{kl}] eps {config.epsilon:g}", refresh=False)
 
+    position: dict[str, Any] = {"phase": trainer.phase, "iteration": trainer.iteration}
+
+    def progress_line() -> str | None:
+        """What the last phase end or outer iteration finished, in one line (or None)."""
+        phase, iteration = position["phase"], position["iteration"]
+        position.update(phase=trainer.phase, iteration=trainer.iteration)
+        elapsed = f"step {trainer.steps_done()}/{total}, {time.perf_counter() - started:.0f} s"
+        if phase == "loop" and trainer.iteration > iteration and trainer.history:
+            last = trainer.history[-1]
+            kl = ", ".join(f"{last[f'train/kl/{z}']:.2f}" for z in range(config.skills))
+            return (
+                f"loop iteration {trainer.iteration}/{config.outer_iterations}: "
+                f"KL [{kl}] eps {config.epsilon:g}; {elapsed}"
+            )
+        if phase != trainer.phase and phase != "loop":
+            return f"{phase} done; {elapsed}"
+        return None
+
     def on_boundary() -> None:
+        line = progress_line()
+        if line is not None:
+            log(line, echo=not bar_on)
         if not warned["coverage"] and trainer.expert_accuracy >= COVERAGE_ACCURACY:
             warned["coverage"] = True
             bar.clear()
