@@ -2,7 +2,9 @@
 
 This is the example to copy into an engine integration. The bundle asset
 (``npcskills export --bundle``) holds everything the NPCs need: observation normalisation,
-every skill, action scaling. Each frame the loop
+every skill, action scaling. (An export without the bundle works too: the loop then calls
+each skill's file on its own NPCs, one call per skill, and says so on stderr.) Each frame
+the loop
 
 1. builds one observation row per NPC, exactly as ``RunnerEnv`` does
    (``x, y, vx, vy, goal_dx, goal_dy``),
@@ -21,8 +23,11 @@ import argparse
 import json
 import math
 import statistics
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import onnxruntime as ort
@@ -34,17 +39,73 @@ MAX_FORCE, DRAG = 6.0, 3.0  # RunnerEnv's defaults (N, N s/m)
 SUBSTEPS = RunnerEnv._substeps  # physics steps per control step (RunnerEnv's)
 
 
-def load_bundle(export_dir: Path, threads: int = 1) -> tuple[ort.InferenceSession, dict[str, str]]:
-    """The bundle session, one intra-op thread (the game keeps its own threads)."""
+def fail(message: str) -> NoReturn:
+    """One line on stderr and exit 2, as the npcskills commands do for a user mistake."""
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _session(path: Path, threads: int) -> ort.InferenceSession:
+    """One intra-op thread by default (the game keeps its own threads)."""
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
-    session = ort.InferenceSession(str(export_dir / "bundle.onnx"), options,
-                                   providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     meta = session.get_modelmeta().custom_metadata_map  # see docs/asset-format.md
-    if json.loads(meta["obs.names"]) != list(RunnerEnv.observation_names):
-        raise SystemExit(f"{export_dir}: not a runner export (obs.names {meta['obs.names']})")
-    return session, meta
+    names = json.loads(meta.get("obs.names", "null"))
+    if names != list(RunnerEnv.observation_names):
+        fail(f"{path}: not a runner export (obs.names {meta.get('obs.names')})")
+    if [i.name for i in session.get_inputs()][:1] != ["obs"]:
+        fail(f"{path}: not a native export; export with --flavor native")
+    return session
+
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (obs (N, 6), skills (N,)) -> (N, 2)
+
+
+def load_policy(export_dir: Path, threads: int = 1) -> tuple[Policy, int, str]:
+    """The export's policy for every NPC at once, its skill count, and how it is called.
+
+    The bundle (``npcskills export --bundle``) takes every NPC in one call. Without it the
+    loop falls back to the per-skill files, one call per skill a frame, and says so.
+    """
+    if not export_dir.is_dir():
+        fail(f"{export_dir}: no such folder; make an export with: "
+             "npcskills export --format onnx --bundle --run RUN_DIR")
+    bundle_path = export_dir / "bundle.onnx"
+    if bundle_path.is_file():
+        bundle = _session(bundle_path, threads)
+        count = int(bundle.get_modelmeta().custom_metadata_map["skill.count"])
+
+        def run_bundle(obs: np.ndarray, skills: np.ndarray) -> np.ndarray:
+            return bundle.run(["action"], {"obs": obs, "skill": skills})[0]
+
+        return run_bundle, count, "one onnxruntime call"
+    files = sorted(export_dir.glob("skill_*.onnx"), key=lambda f: int(f.stem.split("_")[1]))
+    if not files:
+        fail(
+            f"{export_dir}: no bundle.onnx or skill_*.onnx here; make an export with: "
+            "npcskills export --format onnx --bundle --run RUN_DIR"
+        )
+    sessions = [_session(f, threads) for f in files]
+    count = int(sessions[0].get_modelmeta().custom_metadata_map["skill.count"])
+    if len(sessions) != count:
+        fail(f"{export_dir}: {len(sessions)} skill files, but the run has {count} skills")
+    print(
+        f"{export_dir} has no bundle.onnx: one onnxruntime call per skill each frame "
+        "(npcskills export --format onnx --bundle makes the one-call bundle)",
+        file=sys.stderr,
+    )
+
+    def run_skills(obs: np.ndarray, skills: np.ndarray) -> np.ndarray:
+        actions = np.empty((len(obs), len(RunnerEnv.action_names)), dtype=np.float32)
+        for z, session in enumerate(sessions):
+            rows = skills == z
+            if rows.any():
+                actions[rows] = session.run(["action"], {"obs": obs[rows]})[0]
+        return actions
+
+    return run_skills, count, f"{count} onnxruntime calls"
 
 
 class Crowd:
@@ -101,27 +162,29 @@ def start_positions(n: int, rng: np.random.Generator) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("export_dir", type=Path, help="an export made with --bundle")
+    parser.add_argument(
+        "export_dir", type=Path, help="an export folder (one call a frame if made with --bundle)"
+    )
     parser.add_argument("--npcs", type=int, default=100)
     parser.add_argument("--frames", type=int, default=200)  # 10 s of game time at 20 Hz
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    session, meta = load_bundle(args.export_dir)
+    policy, count, calls = load_policy(args.export_dir)
     rng = np.random.default_rng(args.seed)
     crowd = Crowd(start_positions(args.npcs, rng))
-    skills = np.arange(args.npcs, dtype=np.int64) % int(meta["skill.count"])  # (N,) one per NPC
+    skills = np.arange(args.npcs, dtype=np.int64) % count  # (N,) one skill per NPC
     reached = np.zeros(args.npcs, dtype=bool)
     policy_ms = []
     for _ in range(args.frames):
         obs = crowd.observe()  # (N, 6)
         start = time.perf_counter()
-        actions = session.run(["action"], {"obs": obs, "skill": skills})[0]  # (N, 2)
+        actions = policy(obs, skills)  # (N, 2)
         policy_ms.append(1000 * (time.perf_counter() - start))
         crowd.step(actions)
         reached |= np.hypot(obs[:, 4], obs[:, 5]) < RunnerEnv.goal_radius
-    print(f"{args.npcs} NPCs, {meta['skill.count']} skills, {args.frames} frames: policy "
-          f"{statistics.median(policy_ms):.3f} ms per frame (median, one onnxruntime call, "
+    print(f"{args.npcs} NPCs, {count} skills, {args.frames} frames: policy "
+          f"{statistics.median(policy_ms):.3f} ms per frame (median, {calls}, "
           f"1 thread); {int(reached.sum())} NPCs reached the goal")
 
 

@@ -237,3 +237,35 @@ def test_embed_loop_runs_on_the_bundle(exported: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert "100 NPCs, 3 skills, 20 frames: policy" in result.stdout
     assert "ms per frame" in result.stdout
+
+
+def test_embed_loop_without_the_bundle_calls_each_skill(exported: Path, tmp_path: Path) -> None:
+    """An export made without --bundle (what the README's line meets on a plain export)."""
+    plain = copy_export(exported, tmp_path / "plain")
+    (plain / "bundle.onnx").unlink()
+    result = subprocess.run(
+        [sys.executable, str(REPO / "demos" / "embed_loop.py"), str(plain), "--frames", "20"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.splitlines()) == 1
+    assert "no bundle.onnx" in result.stderr and "--bundle" in result.stderr
+    assert "100 NPCs, 3 skills, 20 frames: policy" in result.stdout
+    assert "3 onnxruntime calls" in result.stdout
+    # the per-skill fallback acts as the bundle does, row by row
+    loop = _embed_loop()
+    with_bundle, _, _ = loop.load_policy(exported)
+    per_skill, count, _ = loop.load_policy(plain)
+    obs = loop.Crowd(loop.start_positions(30, np.random.default_rng(1))).observe()
+    skills = np.arange(30, dtype=np.int64) % count
+    np.testing.assert_allclose(per_skill(obs, skills), with_bundle(obs, skills), atol=1e-6)
+
+
+def test_embed_loop_on_a_folder_without_models_is_one_line_exit_2(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, str(REPO / "demos" / "embed_loop.py"), str(tmp_path)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--bundle" in lines[0]
