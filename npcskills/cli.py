@@ -15,8 +15,21 @@ import click
 from npcskills import __version__
 from npcskills.errors import UserError
 
+ORDER_OF_WORK = "Order of work: init -> collect -> train -> eval -> report -> export -> demo"
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+
+class _InOrderOfWork(click.Group):
+    """Lists the commands in the order they are defined here (the order of work)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(self.commands)
+
+
+@click.group(
+    cls=_InOrderOfWork,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    epilog=ORDER_OF_WORK,
+)
 @click.version_option(__version__, prog_name="npcskills")
 def cli() -> None:
     """Learn distinct NPC skills offline from recorded expert play."""
@@ -35,10 +48,11 @@ def cli() -> None:
 )
 @click.option("--force", is_flag=True, help="Overwrite OUT if it exists.")
 def init_command(character: str, out: Path, force: bool) -> None:
-    """Write a commented starter config for CHARACTER (runner, walker, quadruped, or custom).
+    """Write a commented starter config to train from.
 
-    A built-in character's starter is its demo and trains as is in a few minutes;
-    `custom` is for a studio's own dataset and traces (character: null).
+    CHARACTER is runner (the default), walker, quadruped, or custom. A built-in
+    character's starter is its demo and trains as is in a few minutes; `custom` is for a
+    studio's own dataset and traces (character: null).
 
     \b
     Example: npcskills init runner -o demo.yaml && npcskills train demo.yaml
@@ -51,7 +65,11 @@ def init_command(character: str, out: Path, force: bool) -> None:
 
 @cli.command("envs")
 def envs_command() -> None:
-    """List the characters with their observation features and actions."""
+    """List the characters with their observation features and actions.
+
+    \b
+    Example: npcskills envs
+    """
     from npcskills import envs
     from npcskills.behaviours import behaviour_names
 
@@ -92,7 +110,11 @@ def envs_command() -> None:
 def collect_command(
     env: str, out: Path, behaviour: str, episodes: int, seed: int, state_only: bool, quiet: bool
 ) -> None:
-    """Run a scripted behaviour in ENV and write what it did."""
+    """Run a scripted behaviour in ENV and write what it did.
+
+    \b
+    Example: npcskills collect runner -o runner-mixed.npz --episodes 200
+    """
     from npcskills.data.collect import collect, dataset_to_traces
     from npcskills.envs import character_class
     from npcskills.fileio import ensure_writable
@@ -139,7 +161,14 @@ def train_command(
     resume: Path | None,
     quiet: bool,
 ) -> None:
-    """Learn the skills described by CONFIG (a YAML file)."""
+    """Learn the skills described by CONFIG (a YAML file).
+
+    `npcskills init` writes a CONFIG to start from; a built-in character's data is
+    collected (and cached) by train itself.
+
+    \b
+    Example: npcskills train demo.yaml --set skills=3
+    """
     from npcskills.train.run import Diverged, Interrupted, skills_table, train
 
     try:
@@ -175,7 +204,11 @@ def train_command(
 def eval_command(
     run_dir: Path, episodes: int, seed: int, baseline: Path | None, blocked: bool
 ) -> None:
-    """Run every skill of RUN_DIR in its simulator; write RUN_DIR/eval/ and print a table."""
+    """Run every skill of RUN_DIR in its simulator; write RUN_DIR/eval/ and print a table.
+
+    \b
+    Example: npcskills eval runs/runner-doi-20250101-120000 --episodes 10
+    """
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless MuJoCo pictures; before mujoco loads
@@ -189,7 +222,11 @@ def eval_command(
 @cli.command("report")
 @click.argument("run_dir", type=click.Path(path_type=Path))
 def report_command(run_dir: Path) -> None:
-    """Write RUN_DIR/report.html: config, skills, GIFs and plots in one self-contained page."""
+    """Write RUN_DIR/report.html: config, skills, GIFs and plots in one self-contained page.
+
+    \b
+    Example: npcskills report runs/runner-doi-20250101-120000
+    """
     from npcskills.evaluate.report import write_report
 
     click.echo(f"wrote {write_report(run_dir)}")
@@ -220,7 +257,11 @@ def report_command(run_dir: Path) -> None:
 def export_command(
     run_dir: Path | None, fmt: str, out: Path | None, opset: int | None, flavor: str, bundle: bool
 ) -> None:
-    """Export the skills of a trained run as engine assets, after a parity check."""
+    """Export the skills of a trained run as engine assets, after a parity check.
+
+    \b
+    Example: npcskills export --format onnx --run runs/runner-doi-20250101-120000 --bundle
+    """
     from npcskills.exporters import backend
 
     export = backend(fmt)
@@ -246,7 +287,11 @@ def export_command(
 @click.option("--gif", type=click.Path(dir_okay=False, path_type=Path), help="Write a GIF here.")
 @click.option("--blocked", is_flag=True, help="Runner only: a blocker on the straight path.")
 def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: bool) -> None:
-    """Run every exported skill in its character's simulator through onnxruntime alone."""
+    """Run every exported skill in its character's simulator through onnxruntime alone.
+
+    \b
+    Example: npcskills demo runs/runner-doi-20250101-120000/onnx --gif skills.gif
+    """
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless MuJoCo pictures; before envs load

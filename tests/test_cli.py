@@ -91,3 +91,17 @@ def test_installed_console_script_runs() -> None:
     )
     assert result.returncode == 0, result.stderr
     assert "quadruped" in result.stdout
+
+
+def test_help_gives_the_order_of_work_and_each_command_an_example(run_cli: Run) -> None:
+    code, out, _ = run_cli("--help")
+    assert code == 0
+    order = "init -> collect -> train -> eval -> report -> export -> demo"
+    assert f"Order of work: {order}" in out
+    listed = [line.split()[0] for line in out.split("Commands:")[1].splitlines()[1:9]]
+    assert listed == ["init", "envs", "collect", "train", "eval", "report", "export", "demo"]
+    for command in listed:
+        code, text, _ = run_cli(command, "--help")
+        assert code == 0
+        examples = [line.strip() for line in text.splitlines() if "Example:" in line]
+        assert len(examples) == 1 and examples[0].startswith(f"Example: npcskills {command}")
