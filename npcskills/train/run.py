@@ -245,6 +245,17 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
         rundir.Ratios(trainer.log_eta.numpy(), trainer.log_eta_expert.numpy()),
     )
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
+    if summary["constraints_met"] is False:
+        above = [
+            f"{z} ({v:.3f})"
+            for z, (v, ok) in enumerate(zip(summary["kl_estimates"], summary["kl_within_eps"]))
+            if not ok
+        ]
+        log(
+            f"constraints not met: skill{'s' if len(above) > 1 else ''} {', '.join(above)} "
+            f"above {CONSTRAINT_TOLERANCE:g} x epsilon {config.epsilon:g} (unclipped KL)",
+            warn=True,
+        )
     log(f"completed in {wall:.1f} s")
     return RunResult(run_dir, summary)
 
@@ -257,9 +268,11 @@ def build_summary(
     from npcskills.train import dice
 
     with torch.no_grad():
-        phi = trainer.kl_estimates()
-        eta = trainer.log_eta.exp().numpy()  # [Z, N]
-        ess = dice.effective_sample_size(trainer.log_eta)
+        phi = trainer.kl_estimates()  # unclipped: the constraint as it stands
+        used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on
+        eta = used.exp().numpy()  # [Z, N]
+        ess = dice.effective_sample_size(used)
+    within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
     styles, expert_means = [], []
     for z in range(config.skills):
@@ -290,19 +303,23 @@ def build_summary(
         "epsilon": config.epsilon,
         "seed": config.seed,
         "kl_estimates": [float(v) for v in phi],
-        "imitation_weights": [float(v) for v in trainer.imitation_weights()],
-        "ratio_l1_pairwise": dice.pairwise_l1(trainer.log_eta),
+        "kl_within_eps": within,
+        "constraints_met": None if within is None else all(within),
+        "imitation_weights": [float(v) for v in trainer.ratio_weights],
+        "ratio_l1_pairwise": dice.pairwise_l1(used),
         "effective_sample_size": [float(v) for v in ess],
         "discriminator": {
             "expert_vs_offline_accuracy": accuracy,
             "skill_accuracy": trainer.skill_accuracy(),
+            "skill_accuracy_fit_rows": trainer.skill_accuracy(trainer.skill_fit_rows),
         },
         "style": styles,
         "expert_feature_means": expert_means,
         "expert_traces_means": traces_means,
         "coverage_warning": bool(accuracy >= COVERAGE_ACCURACY),
-        # KL(d_O || d_E): what uniform weighting of the offline data would score. An epsilon
-        # at or above it does not constrain the skills at all.
+        # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
+        # figure. An epsilon above it makes uniform weights feasible, which does not make the
+        # constraint slack at the diversity optimum (docs/method.md, "Choosing epsilon").
         "offline_kl_to_expert": float(-trainer.log_eta_expert.mean()),
         "data": {
             "dataset": str(data.dataset_path),
@@ -317,6 +334,19 @@ def build_summary(
     }
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
+
+
+CONSTRAINT_TOLERANCE = 1.1
+"""A skill's constraint counts as met when its unclipped phi_z <= 1.1 epsilon: the multiplier
+step reacts to the excess after it happens, so the last iterate can sit a little above."""
+
+
+def constraint_check(config: TrainConfig, phi: list[float], loop: bool) -> list[bool] | None:
+    """Per skill, unclipped phi_z <= CONSTRAINT_TOLERANCE * epsilon; None without a DOI loop
+    (the baselines have no constraint)."""
+    if not loop:
+        return None
+    return [v <= CONSTRAINT_TOLERANCE * config.epsilon for v in phi]
 
 
 def saved_policies(config: TrainConfig, data: Any, trainer: Any) -> rundir.SavedPolicies:

@@ -29,6 +29,9 @@ from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
 __all__ = ["PHASES", "SkillTrainer", "StepReport", "TrainingDiverged", "kmeans_labels"]
 
 LOSS_LIMIT = 1e8
+HOLDOUT_SHARE = 0.1
+"""Share of the offline episodes the skill discriminator never trains on; ``skill_accuracy``
+is scored on them (scored on its own training rows it flatters the discriminator)."""
 MU_LIMIT = 5.0  # |mu_z| bound: sigma(mu) in [0.0067, 0.9933], so R_z / sigma(mu) stays finite
 
 
@@ -58,6 +61,9 @@ class SkillTrainer:
         self.next_obs = torch.from_numpy(data.normalise(ds.next_observations))  # [N, D]
         unit = (ds.actions - self.action_center) / self.action_half
         self.unit_actions = torch.from_numpy(unit.astype(np.float32))  # [N, A]
+        self.skill_fit_rows, self.skill_holdout_rows = holdout_split(
+            ds.episode_ids, HOLDOUT_SHARE, config.seed
+        )  # [N_fit], [N_held]: whole episodes, so neighbouring rows do not leak
         self.not_done = torch.from_numpy((~ds.terminals).astype(np.float32))  # [N]
         self.initial_index = torch.from_numpy(ds.episode_starts)  # [episodes]
         self.expert = torch.from_numpy(data.expert_states)  # [T, E]
@@ -88,7 +94,8 @@ class SkillTrainer:
         self.mu = torch.full((z,), float(config.mu_init))  # [Z]
         self.reward_expert = torch.zeros(n)  # [N], R_E(s) = D(Pi_E(s))
         self.log_eta_expert = torch.zeros(self.members, n)  # [M, N]
-        self.log_eta = torch.zeros(z, n)  # [Z, N]
+        self.log_eta = torch.zeros(z, n)  # [Z, N], unclipped
+        self.ratio_weights = self.imitation_weights().clone()  # [Z], the w behind log_eta
         self.phase, self.step, self.iteration = self.algorithm.phases[0], 0, 0
         self.expert_accuracy = math.nan
         self.history: list[dict[str, float]] = []
@@ -275,11 +282,16 @@ class SkillTrainer:
         v = self._chunked(lambda s: self._values_of(module, s), self.obs)
         v_next = self._chunked(lambda s: self._values_of(module, s), self.next_obs)
         e = dice.advantages(reward, v, v_next, self.not_done, self.config.gamma)
-        log_eta = dice.log_ratios(e)
+        return dice.log_ratios(e)
+
+    def weight_log_ratios(self, log_eta: Tensor) -> Tensor:
+        """The log-weights that the skill discriminator, k-means and BC use: ``log_eta``
+        clipped to [-c, c] after normalisation with ``log_ratio_clip`` c (so mean(eta) may
+        leave 1; a weighted mean's optimum does not depend on the weights' scale), else
+        ``log_eta`` itself. Rewards, KL estimates and constraints always use the unclipped
+        ratios, so a clip cannot make a constraint look met."""
         clip = self.config.log_ratio_clip
-        if clip is not None:  # documented option: bound the weight of any single sample
-            log_eta = dice.log_ratios(log_eta.clamp(-clip, clip))
-        return log_eta
+        return log_eta if clip is None else log_eta.clamp(-clip, clip)
 
     def _finish_expert_value(self) -> None:
         reward = self.reward_expert.expand(self.members, -1)
@@ -348,6 +360,12 @@ class SkillTrainer:
         if self._reward is None:
             self._reward = self.phase1_reward()
         self.log_eta = self._all_log_ratios(self.values, self._reward)
+        self.ratio_weights = self.imitation_weights().clone()
+
+    def _fit_rows(self) -> Tensor:
+        """[B] rows for a skill-discriminator step, never from the held-out episodes."""
+        rows = self.skill_fit_rows
+        return rows[self._indices(1, len(rows))[0]]
 
     def _skill_init_step(self) -> float:
         """Symmetry breaking: fit q to a k-means partition of the diversity features.
@@ -362,9 +380,10 @@ class SkillTrainer:
                 self.obs[:, self.diversity_columns],
                 self.config.skills,
                 self.generator,
-                weights=self.log_eta_expert[0].exp(),
+                weights=self.weight_log_ratios(self.log_eta_expert[0])[self.skill_fit_rows].exp(),
+                rows=self.skill_fit_rows,
             )
-        idx = self._indices(1, self.n)[0]  # [B]
+        idx = self._fit_rows()  # [B]
         logits = self.skill_disc(self.obs[idx][:, self.diversity_columns])  # [K, B, Z]
         labels = self.skill_labels[idx].expand(logits.shape[0], -1)  # [K, B]
         loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1))
@@ -372,9 +391,9 @@ class SkillTrainer:
         return float(loss.detach())
 
     def _skill_step(self) -> float:
-        idx = self._indices(1, self.n)[0]  # [B]
+        idx = self._fit_rows()  # [B]
         log_q = F.log_softmax(self.skill_disc(self.obs[idx][:, self.diversity_columns]), dim=-1)
-        weights = self.log_eta[:, idx].exp().T  # [B, Z], constants
+        weights = self.weight_log_ratios(self.log_eta[:, idx]).exp().T  # [B, Z], constants
         loss = -(weights[None] * log_q).mean(dim=1).mean()  # mean over heads and 1/|Z| * sum_z
         self._apply("skill_disc", loss)
         return float(loss.detach())
@@ -391,42 +410,51 @@ class SkillTrainer:
     @torch.no_grad()
     def _finish_iteration(self) -> None:
         phi = self.kl_estimates()
+        # recorded before the multiplier step: the weights beside phi are those behind it
+        self.history.append(self.iteration_metrics(phi))
         if self.config.imitation_weight is None:
             mu = dice.multiplier_step(self.mu, phi, self.config.epsilon, self.config.lr_mu)
             self.mu = mu.clamp(-MU_LIMIT, MU_LIMIT)
-        self.history.append(self.iteration_metrics(phi))
         self.iteration += 1
         self.step = 0
         self._reward = None
 
     def iteration_metrics(self, phi: Tensor) -> dict[str, float]:
         metrics: dict[str, float] = {"iteration": float(self.iteration)}
-        weights = self.imitation_weights()
-        ess = dice.effective_sample_size(self.log_eta)
+        weights = self.ratio_weights
+        used = self.weight_log_ratios(self.log_eta)
+        ess = dice.effective_sample_size(used)
         for z in range(self.config.skills):
             metrics[f"train/kl/{z}"] = float(phi[z])
             metrics[f"train/imitation_weight/{z}"] = float(weights[z])
             metrics[f"train/ess/{z}"] = float(ess[z])
-        metrics["train/ratio_l1_pairwise"] = dice.pairwise_l1(self.log_eta)
+        metrics["train/ratio_l1_pairwise"] = dice.pairwise_l1(used)
         metrics["train/skill_accuracy"] = self.skill_accuracy()
         metrics["train/expert_accuracy"] = self.expert_accuracy
         metrics["train/recent_loss"] = float(np.mean(self._recent)) if self._recent else math.nan
         return metrics
 
     @torch.no_grad()
-    def skill_accuracy(self) -> float:
-        """sum_z 1/|Z| mean_N[eta_z * 1(argmax q(.|s) = z)] (1 = the skills are told apart)."""
+    def skill_accuracy(self, rows: Tensor | None = None) -> float:
+        """P(argmax q(.|s) = z) for s ~ d_z restricted to ``rows`` (default: the held-out
+        episodes), averaged over z: sum_z 1/|Z| sum_H eta_z 1(guess = z) / sum_H eta_z.
+        1/|Z| is chance; 1 means the skills are told apart on rows q never trained on."""
         if not self.algorithm.doi_loop:
             return math.nan
-        guess = torch.logsumexp(self.skill_log_probs(self.obs), dim=0).argmax(dim=-1)  # [N]
-        hit = F.one_hot(guess, self.config.skills).T.float()  # [Z, N]
-        return float((self.log_eta.exp() * hit).mean(dim=1).mean())
+        rows = self.skill_holdout_rows if rows is None else rows
+        if len(rows) == 0:
+            return math.nan
+        heads = self.skill_log_probs(self.obs[rows])  # [K, H, Z]
+        guess = torch.logsumexp(heads, dim=0).argmax(dim=-1)  # [H]
+        hit = F.one_hot(guess, self.config.skills).T.float()  # [Z, H]
+        eta = self.weight_log_ratios(self.log_eta[:, rows]).exp()  # [Z, H]
+        return float(((eta * hit).sum(dim=1) / eta.sum(dim=1).clamp_min(1e-30)).mean())
 
     # -- policies ----------------------------------------------------------------------------
     def _policy_step(self) -> float:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
-        weights = torch.gather(self.log_eta, 1, idx).exp()  # [Z, B], constants
+        weights = torch.gather(self.weight_log_ratios(self.log_eta), 1, idx).exp()  # [Z, B]
         log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
@@ -448,6 +476,7 @@ class SkillTrainer:
             "reward_expert": self.reward_expert,
             "log_eta_expert": self.log_eta_expert,
             "log_eta": self.log_eta,
+            "ratio_weights": self.ratio_weights,
             "phase": self.phase,
             "step": self.step,
             "iteration": self.iteration,
@@ -467,6 +496,7 @@ class SkillTrainer:
         self.reward_expert = state["reward_expert"]
         self.log_eta_expert = state["log_eta_expert"]
         self.log_eta = state["log_eta"]
+        self.ratio_weights = state["ratio_weights"]
         self.phase, self.step, self.iteration = state["phase"], state["step"], state["iteration"]
         self.expert_accuracy = state["expert_accuracy"]
         self.history = list(state["history"])
@@ -476,20 +506,35 @@ class SkillTrainer:
 
 
 @torch.no_grad()
+def holdout_split(episode_ids: Any, share: float, seed: int) -> tuple[Tensor, Tensor]:
+    """Row indices of the fitting and the held-out episodes ([N_fit], [N_held]): a seeded
+    ``share`` of the episodes (at least one, none when there is only one episode)."""
+    ids = torch.from_numpy(np.asarray(episode_ids))  # [N]
+    unique = torch.unique(ids)
+    held_count = 0 if len(unique) < 2 else max(1, round(share * len(unique)))
+    order = torch.randperm(len(unique), generator=torch.Generator().manual_seed(seed + 2))
+    held = torch.isin(ids, unique[order[:held_count]])
+    return torch.nonzero(~held)[:, 0], torch.nonzero(held)[:, 0]
+
+
 def kmeans_labels(
     x: Tensor,
     k: int,
     generator: torch.Generator,
     weights: Tensor,
+    rows: Tensor | None = None,
     iterations: int = 30,
     sample: int = 4096,
 ) -> Tensor:
-    """Lloyd's k-means (k-means++ seeding) on rows drawn with probability ``weights``, so the
-    partition is one of the expert-like data; every row then gets its nearest centre. [N]."""
-    rows = torch.multinomial(
-        weights / weights.sum(), min(sample, len(x)), replacement=True, generator=generator
+    """Lloyd's k-means (k-means++ seeding) on points drawn with probability ``weights`` from
+    ``rows`` (default all; weights are per entry of ``rows``), so the partition is one of the
+    expert-like data; every row of ``x`` then gets its nearest centre. [N]."""
+    population = torch.arange(len(x)) if rows is None else rows
+    pick = torch.multinomial(
+        weights / weights.sum(), min(sample, len(population)), replacement=True,
+        generator=generator,
     )
-    pts = x[rows]  # [S, Dv]
+    pts = x[population[pick]]  # [S, Dv]
     centers = [pts[int(torch.randint(len(pts), (1,), generator=generator))]]
     for _ in range(1, k):
         d2 = torch.cdist(pts, torch.stack(centers)).min(dim=1).values.pow(2)

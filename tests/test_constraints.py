@@ -1,0 +1,122 @@
+"""What a run reports about its KL constraints, its weights and its skill accuracy, and that
+each figure is the one it claims to be (unclipped KL, weights of the same iteration, held-out
+rows)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_training import write_config
+
+from npcskills import rundir
+from npcskills.train import dice
+
+Run = Callable[..., tuple[int, str, str]]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("cache")
+
+
+def _metrics(run: Path) -> list[dict[str, float]]:
+    return [json.loads(line) for line in (run / rundir.METRICS).read_text().splitlines()]
+
+
+def test_reported_weights_belong_to_the_figures_beside_them(tmp_path: Path, cache: Path) -> None:
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache, lr_mu=1000.0, mu_init=0.0)
+    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    rows = _metrics(tmp_path / "run")
+    # iteration 0's ratios were made with sigma(mu_init) = 0.5, before any multiplier step
+    assert [rows[0][f"train/imitation_weight/{z}"] for z in range(3)] == [0.5, 0.5, 0.5]
+    assert any(rows[1][f"train/imitation_weight/{z}"] != 0.5 for z in range(3))  # it moved
+    # the summary's weights are the last iteration's, which made the final ratios
+    assert summary["imitation_weights"] == pytest.approx(
+        [rows[-1][f"train/imitation_weight/{z}"] for z in range(3)]
+    )
+    assert summary["kl_estimates"] == pytest.approx([rows[-1][f"train/kl/{z}"] for z in range(3)])
+
+
+def test_oscillating_multipliers_are_reported_and_warned(
+    run_cli: Run, tmp_path: Path, cache: Path
+) -> None:
+    """A huge lr_mu makes mu bang between its bounds; the run must then say so."""
+    config = write_config(tmp_path / "c.yaml", cache, lr_mu=1e6, epsilon=0.02)
+    code, out, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "run" / rundir.SUMMARY).read_text())
+    within = [v <= 1.1 * 0.02 for v in summary["kl_estimates"]]
+    assert summary["kl_within_eps"] == within
+    assert summary["constraints_met"] is all(within)
+    weights = [
+        [row[f"train/imitation_weight/{z}"] for z in range(3)] for row in _metrics(tmp_path / "run")
+    ]
+    assert min(min(w) for w in weights) < 0.01 or max(max(w) for w in weights) > 0.99  # bangs
+    warnings = [line for line in err.splitlines() if line.startswith("warning: constraints")]
+    if summary["constraints_met"]:
+        assert warnings == []
+    else:
+        assert len(warnings) == 1
+        for z, ok in enumerate(within):
+            assert (f"{z} (" in warnings[0]) is (not ok)
+        log = (tmp_path / "run" / rundir.LOG).read_text()
+        assert "WARNING constraints not met" in log
+
+
+def test_met_constraints_say_so(tmp_path: Path, cache: Path) -> None:
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache, epsilon=50.0)
+    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    assert summary["constraints_met"] is True and summary["kl_within_eps"] == [True] * 3
+    smodice = write_config(tmp_path / "s.yaml", cache, algorithm="smodice")
+    summary = train(smodice, out=tmp_path / "smodice", quiet=True).summary
+    assert summary["constraints_met"] is None and summary["kl_within_eps"] is None
+
+
+def test_a_clip_bounds_the_weights_but_not_the_reported_kl(tmp_path: Path, cache: Path) -> None:
+    from npcskills.train.run import train
+
+    config = write_config(tmp_path / "c.yaml", cache, log_ratio_clip=0.3)
+    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    ratios = rundir.load_completed(tmp_path / "run").ratios()
+    log_eta, log_eta_e = torch.from_numpy(ratios.log_eta), torch.from_numpy(ratios.log_eta_expert)
+    assert float(log_eta.abs().max()) > 0.3  # the saved ratios are the unclipped ones
+    unclipped = dice.kl_estimate(log_eta, log_eta_e[0])
+    assert summary["kl_estimates"] == pytest.approx(unclipped.tolist(), rel=1e-5)
+    ess = dice.effective_sample_size(log_eta.clamp(-0.3, 0.3))
+    assert summary["effective_sample_size"] == pytest.approx(ess.tolist(), rel=1e-5)
+
+
+def test_skill_accuracy_is_scored_on_held_out_episodes(tmp_path: Path, cache: Path) -> None:
+    from npcskills.train.trainer import HOLDOUT_SHARE, holdout_split
+
+    ids = np.repeat(np.arange(40), 7)
+    fit, held = holdout_split(ids, HOLDOUT_SHARE, seed=0)
+    assert len(np.unique(ids[held.numpy()])) == 4  # 10% of 40 episodes, whole
+    assert set(ids[fit.numpy()]).isdisjoint(ids[held.numpy()])
+    assert len(fit) + len(held) == len(ids)
+    assert not np.array_equal(holdout_split(ids, HOLDOUT_SHARE, seed=1)[1], held)
+    one_episode = holdout_split(np.zeros(5, np.int64), HOLDOUT_SHARE, seed=0)
+    assert len(one_episode[1]) == 0 and len(one_episode[0]) == 5
+
+
+def test_a_skill_above_epsilon_is_named_in_one_warning_line(
+    run_cli: Run, tmp_path: Path, cache: Path
+) -> None:
+    """A pinned low imitation weight leaves the constraint unenforced, so it is not met."""
+    config = write_config(tmp_path / "c.yaml", cache, imitation_weight=0.01, epsilon=0.001)
+    code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "run" / rundir.SUMMARY).read_text())
+    assert summary["constraints_met"] is False
+    (line,) = [line for line in err.splitlines() if line.startswith("warning: constraints")]
+    for z, ok in enumerate(summary["kl_within_eps"]):
+        assert (f"{z} ({summary['kl_estimates'][z]:.3f})" in line) is (not ok)
