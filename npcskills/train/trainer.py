@@ -291,10 +291,14 @@ class SkillTrainer:
 
     @torch.no_grad()
     def _warm_start_values(self) -> None:
-        """Start every V_z at V_E: the skills begin as the SMODICE expert, and the loop only
-        has to move each one as far as its diversity reward asks (ALGORITHM.md: warm start)."""
-        for name, param in self.values.named_parameters():
-            param.copy_(dict(self.expert_value.named_parameters())[name].expand_as(param))
+        """Start every V_z at exactly 0 (the last layer zeroed; the hidden layers keep their
+        random features, so gradients still reach them). The Phase-1 reward already holds
+        log eta_E, so with V_z = 0 the first ratios are eta_E: every skill begins as the
+        SMODICE expert. Copying V_E instead would count the expert shaping twice (ratios
+        sharper than eta_E; docs/method.md)."""
+        last = self.values.net[-1]
+        for param in last.parameters():
+            param.zero_()
 
     # -- the DOI loop ------------------------------------------------------------------------
     def imitation_weights(self) -> Tensor:
