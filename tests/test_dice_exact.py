@@ -203,5 +203,33 @@ def test_pinned_imitation_weight_gives_every_skill_the_expert_ratios(tmp_path: P
         expert_value_steps=4000,
     )
     eta_e = trainer.log_eta_expert[0].exp().numpy()
+    # V_z starts at the optimum (0); Adam then wanders about lr around it (L1 0.001, max 0.005)
+    # where a wrong Phase-1 reward moves the ratios by 0.1 or more
     for z in range(3):
-        np.testing.assert_allclose(trainer.log_eta[z].exp().numpy(), eta_e, rtol=1e-3, atol=1e-3)
+        eta_z = trainer.log_eta[z].exp().numpy()
+        np.testing.assert_allclose(eta_z, eta_e, rtol=1e-2, atol=1e-2)
+        assert np.abs(eta_z - eta_e).mean() < 3e-3
+
+
+def test_the_loop_starts_at_the_expert_ratios(tmp_path: Path) -> None:
+    """At imitation weight 1 the Phase-1 reward is log eta_E, so before any value step the
+    skills' ratios must be eta_E itself: V_z starts at 0, not at V_E (which would count the
+    expert shaping twice and start sharper than eta_E: L1 0.13, KL 0.012 here)."""
+    trainer, _ = _phase0(
+        tmp_path,
+        algorithm="doi",
+        skills=2,
+        imitation_weight=1.0,
+        outer_iterations=1,
+        value_steps=0,
+        skill_steps=0,
+        skill_init_steps=0,
+        disdain_heads=1,
+    )
+    log_eta_e = trainer.log_eta_expert[0].double()
+    assert log_eta_e.exp().std() > 0.1  # eta_E is not flat, so a doubled shaping would show
+    for z in range(2):
+        log_eta_z = trainer.log_eta[z].double()
+        l1 = float((log_eta_z.exp() - log_eta_e.exp()).abs().mean())
+        assert l1 < 1e-4, f"skill {z}: L1 {l1:.4f} to eta_E before any value step"
+        assert trainer.history[0][f"train/kl/{z}"] == pytest.approx(0.0, abs=1e-5)
