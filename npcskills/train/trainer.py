@@ -63,7 +63,9 @@ class SkillTrainer:
         z, h = config.skills, list(config.hidden)
         self.n = n
         self.members = z if config.algorithm == "smodice" else 1
-        self.state_disc = EnsembleMLP(1, len(data.expert_columns), h, 1)
+        # one state discriminator per expert-value member: smodice's members are independent
+        # SMODICE experts from R_E on (own initialisation and minibatches)
+        self.state_disc = EnsembleMLP(self.members, len(data.expert_columns), h, 1)
         self.expert_value = EnsembleMLP(self.members, d, h, 1)
         self.values = EnsembleMLP(z, d, h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
@@ -81,7 +83,7 @@ class SkillTrainer:
             for name, module in self.modules.items()
         }
         self.mu = torch.full((z,), float(config.mu_init))  # [Z]
-        self.reward_expert = torch.zeros(n)  # [N], R_E(s) = D(Pi_E(s))
+        self.reward_expert = torch.zeros(self.members, n)  # [M, N], R_E(s) = D(Pi_E(s))
         self.log_eta_expert = torch.zeros(self.members, n)  # [M, N]
         self.log_eta = torch.zeros(z, n)  # [Z, N]
         self.phase, self.step, self.iteration = "discriminator", 0, 0
@@ -205,25 +207,25 @@ class SkillTrainer:
 
     # -- Phase 0: the expert ratios ----------------------------------------------------------
     def _disc_logits(self, x: Tensor) -> Tensor:
-        logits: Tensor = self.state_disc(x)[0, :, 0]  # [B, E] -> [B]
+        logits: Tensor = self.state_disc(x)[..., 0]  # [B, E] or [M, B, E] -> [M, B]
         return logits
 
     def _discriminator_step(self) -> float:
-        b = self.config.batch_size
-        expert = self.expert[torch.randint(len(self.expert), (b,), generator=self.generator)]
-        offline_rows = torch.randint(self.n, (b,), generator=self.generator)
-        offline = self.obs[offline_rows][:, self.expert_columns]  # [B, E]
+        b, m = self.config.batch_size, self.members
+        expert = self.expert[torch.randint(len(self.expert), (m, b), generator=self.generator)]
+        offline_rows = torch.randint(self.n, (m, b), generator=self.generator)
+        offline = self.obs[offline_rows][..., self.expert_columns]  # [M, B, E]
         bce = (
-            F.softplus(-self._disc_logits(expert)).mean()
-            + F.softplus(self._disc_logits(offline)).mean()
-        )
-        alpha = torch.rand(b, 1, generator=self.generator)
+            F.softplus(-self._disc_logits(expert)).mean(dim=1)
+            + F.softplus(self._disc_logits(offline)).mean(dim=1)
+        )  # [M]
+        alpha = torch.rand(m, b, 1, generator=self.generator)
         mix = (alpha * expert + (1 - alpha) * offline).requires_grad_(True)
         (grad,) = torch.autograd.grad(self._disc_logits(mix).sum(), mix, create_graph=True)
-        penalty = self.config.gradient_penalty * ((grad.norm(dim=1) - 1) ** 2).mean()
-        loss = bce + penalty
+        penalty = self.config.gradient_penalty * ((grad.norm(dim=-1) - 1) ** 2).mean(dim=1)
+        loss = (bce + penalty).sum()
         self._apply("state_disc", loss)
-        return float(loss.detach())
+        return float(loss.detach()) / m
 
     @torch.no_grad()
     def _chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
@@ -263,8 +265,7 @@ class SkillTrainer:
         return float(loss.detach()) / members
 
     def _expert_value_step(self) -> float:
-        reward = self.reward_expert.expand(self.members, -1)
-        return self._dual_step("expert_value", self.expert_value, reward)
+        return self._dual_step("expert_value", self.expert_value, self.reward_expert)
 
     @torch.no_grad()
     def _all_log_ratios(self, module: nn.Module, reward: Tensor) -> Tensor:
@@ -279,8 +280,7 @@ class SkillTrainer:
         return log_eta
 
     def _finish_expert_value(self) -> None:
-        reward = self.reward_expert.expand(self.members, -1)
-        self.log_eta_expert = self._all_log_ratios(self.expert_value, reward)
+        self.log_eta_expert = self._all_log_ratios(self.expert_value, self.reward_expert)
         if self.config.algorithm == "smodice":
             self.log_eta = self.log_eta_expert.clone()
         elif self.config.algorithm == "bc":
