@@ -58,8 +58,15 @@ def test_ratio_helpers() -> None:
     assert (dice.disdain_bonus(heads_differ) > 0).all()
 
 
-def _tabular_files(tmp_path: Path) -> tuple[Path, Path, dict[str, np.ndarray]]:
-    """A random 6-state, 2-action MDP; D_O from a uniform behaviour, D_E from a biased one."""
+def _tabular_files(
+    tmp_path: Path, terminal_state: int | None = None
+) -> tuple[Path, Path, dict[str, np.ndarray]]:
+    """A random 6-state, 2-action MDP; D_O from a uniform behaviour, D_E from a biased one.
+
+    With ``terminal_state``, entering that state by action 1 ends the episode with a terminal
+    transition (no bootstrap; by action 0 the episode goes on from there, so the state is
+    also observed); otherwise every episode runs to the time limit.
+    """
     rng = np.random.default_rng(7)
     states, horizon = 6, 15
     p = rng.dirichlet(np.ones(states) * 0.5, size=(states, 2))  # P[s, a] -> s'
@@ -76,21 +83,25 @@ def _tabular_files(tmp_path: Path) -> tuple[Path, Path, dict[str, np.ndarray]]:
                 a = int(rng.random() < p_action_1)
                 s2 = int(rng.choice(states, p=p[s, a]))
                 s_list.append(s), a_list.append(a), n_list.append(s2), ep_list.append(ep)
+                if s2 == terminal_state and a == 1:
+                    break
                 s = s2
         return s_list, a_list, n_list, ep_list
 
     s, a, s2, ep = rollouts(150, 0.5)
     n = len(s)
-    timeouts = np.zeros(n, bool)
-    timeouts[np.flatnonzero(np.diff(ep))] = True
-    timeouts[-1] = True
+    ends = np.zeros(n, bool)
+    ends[np.flatnonzero(np.diff(ep))] = True
+    ends[-1] = True
+    terminals = (np.array(s2) == terminal_state) & (np.array(a) == 1)  # none without one
+    timeouts = ends & ~terminals
     dataset = tmp_path / "tabular.npz"
     np.savez(
         dataset,
         observations=eye[s],
         actions=(np.array(a, np.float32)[:, None] - 0.5),
         next_observations=eye[s2],
-        terminals=np.zeros(n, bool),
+        terminals=terminals,
         timeouts=timeouts,
         episode_ids=np.array(ep),
         metadata=np.array(
@@ -116,7 +127,8 @@ def _tabular_files(tmp_path: Path) -> tuple[Path, Path, dict[str, np.ndarray]]:
         episode_ids=np.array(eep),
         metadata=np.array(json.dumps({"env": None, "observation_names": names})),
     )
-    return dataset, traces, {"s": np.array(s), "s2": np.array(s2), "ep": np.array(ep)}
+    tab = {"s": np.array(s), "s2": np.array(s2), "ep": np.array(ep), "terminals": terminals}
+    return dataset, traces, tab
 
 
 def _config(dataset: Path, traces: Path, **overrides: object) -> dict[str, object]:
@@ -139,18 +151,20 @@ def _config(dataset: Path, traces: Path, **overrides: object) -> dict[str, objec
 
 
 def _scipy_ratios(reward: np.ndarray, tab: dict[str, np.ndarray]) -> np.ndarray:
-    """The exact minimiser of the KL dual over tabular V, solved independently."""
+    """The exact minimiser of the KL dual over tabular V, solved independently: a terminal
+    transition does not bootstrap (e = R - V(s) there)."""
     s, s2, ep = tab["s"], tab["s2"], tab["ep"]
+    not_done = 1.0 - tab["terminals"]
     starts = np.concatenate([[0], np.flatnonzero(np.diff(ep)) + 1])
     s0 = s[starts]
     n = len(s)
 
     def objective(v: np.ndarray) -> tuple[float, np.ndarray]:
-        e = reward + GAMMA * v[s2] - v[s]
+        e = reward + GAMMA * not_done * v[s2] - v[s]
         lse = logsumexp(e)
         w = np.exp(e - lse)  # softmax over the dataset
         grad = (1 - GAMMA) * np.bincount(s0, minlength=len(v)) / len(s0)
-        grad += GAMMA * np.bincount(s2, weights=w, minlength=len(v))
+        grad += GAMMA * np.bincount(s2, weights=w * not_done, minlength=len(v))
         grad -= np.bincount(s, weights=w, minlength=len(v))
         return (1 - GAMMA) * v[s0].mean() + lse - np.log(n), grad
 
@@ -161,12 +175,14 @@ def _scipy_ratios(reward: np.ndarray, tab: dict[str, np.ndarray]) -> np.ndarray:
         method="L-BFGS-B",
         options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000},
     )
-    e = reward + GAMMA * result.x[s2] - result.x[s]
+    e = reward + GAMMA * not_done * result.x[s2] - result.x[s]
     return np.exp(e - logsumexp(e) + np.log(n))
 
 
-def _phase0(tmp_path: Path, **overrides: object) -> tuple[SkillTrainer, dict[str, np.ndarray]]:
-    dataset, traces, tab = _tabular_files(tmp_path)
+def _phase0(
+    tmp_path: Path, terminal_state: int | None = None, **overrides: object
+) -> tuple[SkillTrainer, dict[str, np.ndarray]]:
+    dataset, traces, tab = _tabular_files(tmp_path, terminal_state)
     torch.set_num_threads(1)
     config = config_from_dict(_config(dataset, traces, **overrides))
     trainer = SkillTrainer(config, prepare(config, []))
@@ -174,18 +190,80 @@ def _phase0(tmp_path: Path, **overrides: object) -> tuple[SkillTrainer, dict[str
     return trainer, tab
 
 
-def test_phase0_ratios_match_the_exact_optimum(tmp_path: Path) -> None:
-    trainer, tab = _phase0(tmp_path)
-    reward = trainer.reward_expert.double().numpy()  # the discriminator's R_E on D_O
-    exact = _scipy_ratios(reward, tab)
-    ours = trainer.log_eta_expert[0].double().exp().numpy()
-    # compare where d_O has mass > 1e-3, per (s, s') pair (the ratios depend on both)
+def _max_relative_error(ours: np.ndarray, exact: np.ndarray, tab: dict[str, np.ndarray]) -> float:
+    """Largest relative ratio error where d_O has mass > 1e-3, per (s, s') pair (the ratios
+    depend on both)."""
     pairs = tab["s"] * 6 + tab["s2"]
     mass = np.bincount(pairs, minlength=36) / len(pairs)
     keep = mass[pairs] > 1e-3
-    rel = np.abs(ours[keep] - exact[keep]) / exact[keep]
-    assert rel.max() < 0.05, f"max relative error {rel.max():.3f}"
+    return float((np.abs(ours[keep] - exact[keep]) / exact[keep]).max())
+
+
+def test_phase0_ratios_match_the_exact_optimum(tmp_path: Path) -> None:
+    trainer, tab = _phase0(tmp_path)
+    reward = trainer.reward_expert[0].double().numpy()  # the discriminator's R_E on D_O
+    exact = _scipy_ratios(reward, tab)
+    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    rel = _max_relative_error(ours, exact, tab)
+    assert rel < 0.05, f"max relative error {rel:.3f}"
     assert exact.std() > 0.1  # the problem is not trivial: the ratios do vary
+
+
+def test_phase0_ratios_with_terminals_match_the_exact_optimum(tmp_path: Path) -> None:
+    """Entering state 4 by action 1 ends the episode (82 of 150 episodes): the trainer's
+    terminal mask must match the objective in which a terminal transition does not bootstrap.
+
+    A normalised occupancy leaves no mass for transitions that end the trajectory, so the
+    dual has no finite minimiser: V grows without bound and the terminal transitions' ratios
+    go to 0 (docs/method.md, Terminals). Compare those in absolute terms, the others
+    relatively."""
+    trainer, tab = _phase0(tmp_path, terminal_state=4)
+    done = tab["terminals"]
+    assert done.sum() > 50 and float(trainer.not_done.sum()) == len(done) - done.sum()
+    reward = trainer.reward_expert[0].double().numpy()
+    exact = _scipy_ratios(reward, tab)
+    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    go_on = {k: v[~done] for k, v in tab.items()}
+    rel = _max_relative_error(ours[~done], exact[~done], go_on)
+    assert rel < 0.05, f"max relative error {rel:.3f} on the non-terminal transitions"
+    assert np.abs(ours[done] - exact[done]).max() < 0.01
+    # the mask matters: bootstrapping through the terminals gives them weight
+    unmasked = _scipy_ratios(reward, tab | {"terminals": np.zeros_like(done)})
+    assert unmasked[done].mean() > 0.3
+    assert _max_relative_error(unmasked[~done], exact[~done], go_on) > 0.05
+
+
+def test_doi_phase1_below_unit_imitation_weight_matches_the_exact_optimum(
+    tmp_path: Path,
+) -> None:
+    """One Phase 1 at w = 0.3 with q fixed (no skill steps after the k-means start): every
+    skill's ratios are the exact optimum of the KL dual on R_z / w, with
+    R_z = (1 - w) log(|Z| q(z|s)) / |Z| + w log eta_E (docs/method.md: the division by w)."""
+    w, skills = 0.3, 2
+    trainer, tab = _phase0(
+        tmp_path,
+        algorithm="doi",
+        skills=skills,
+        imitation_weight=w,
+        skill_init_steps=15,
+        outer_iterations=1,
+        value_steps=3000,
+        skill_steps=0,
+        disdain_heads=1,
+    )
+    log_q = trainer.skill_log_probs(trainer.obs)[0].double().numpy()  # [N, Z], fixed
+    log_eta_e = trainer.log_eta_expert[0].double().numpy()
+    for z in range(skills):
+        r_div = (log_q[:, z] + np.log(skills)) / skills
+        reward = ((1 - w) * r_div + w * log_eta_e) / w
+        exact = _scipy_ratios(reward, tab)
+        ours = trainer.log_eta[z].double().exp().numpy()
+        rel = _max_relative_error(ours, exact, tab)
+        assert rel < 0.05, f"skill {z}: max relative error {rel:.3f}"
+        # the reward is not the expert's: the optimum is far from eta_E
+        assert np.abs(exact - np.exp(log_eta_e)).mean() > 0.1
+    # and not one reward for both skills
+    assert dice.pairwise_l1(trainer.log_eta) > 0.1
 
 
 def test_pinned_imitation_weight_gives_every_skill_the_expert_ratios(tmp_path: Path) -> None:
@@ -233,3 +311,49 @@ def test_the_loop_starts_at_the_expert_ratios(tmp_path: Path) -> None:
         l1 = float((log_eta_z.exp() - log_eta_e.exp()).abs().mean())
         assert l1 < 1e-4, f"skill {z}: L1 {l1:.4f} to eta_E before any value step"
         assert trainer.history[0][f"train/kl/{z}"] == pytest.approx(0.0, abs=1e-5)
+
+
+@pytest.fixture(scope="module")
+def two_discriminators(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[SkillTrainer, dict[str, np.ndarray], np.ndarray]:
+    """smodice with two members, gradient penalty 0: each member's own state discriminator,
+    trained with balanced minibatches; also returns log(p_E(s) / p_O(s)) per state."""
+    tmp = tmp_path_factory.mktemp("disc")
+    trainer, tab = _phase0(
+        tmp,
+        skills=2,
+        gradient_penalty=0.0,
+        discriminator_steps=600,
+        expert_value_steps=0,
+        batch_size=20_000,  # minibatches drawn with replacement: sampling noise ~ 1/sqrt(B)
+        lr=0.02,
+    )
+    expert_states = np.load(tmp / "expert.npz")["observations"].argmax(axis=1)
+    p_o = np.bincount(tab["s"], minlength=6) / len(tab["s"])
+    p_e = np.bincount(expert_states, minlength=6) / len(expert_states)
+    return trainer, tab, np.log(p_e / p_o)
+
+
+def test_state_discriminator_approaches_the_log_count_ratio(
+    two_discriminators: tuple[SkillTrainer, dict[str, np.ndarray], np.ndarray],
+) -> None:
+    """Balanced binary cross-entropy is minimised by the logit log(p_E(s) / p_O(s)); one-hot
+    states and a linear discriminator can represent it exactly."""
+    trainer, tab, target = two_discriminators
+    assert np.ptp(target) > 0.5  # the states do differ
+    for m in range(2):
+        r_e = trainer.reward_expert[m].double().numpy()
+        per_state = np.array([r_e[tab["s"] == i].mean() for i in range(6)])
+        np.testing.assert_allclose(per_state, target, atol=0.06, err_msg=f"member {m}")
+
+
+def test_smodice_members_have_their_own_state_discriminator(
+    two_discriminators: tuple[SkillTrainer, dict[str, np.ndarray], np.ndarray],
+) -> None:
+    """Independent experts (docs/method.md, smodice): each member's R_E comes from its own
+    discriminator (own initialisation and minibatches), not one shared."""
+    trainer, _, _ = two_discriminators
+    assert trainer.reward_expert.shape == (2, trainer.n)
+    gap = float((trainer.reward_expert[0] - trainer.reward_expert[1]).abs().max())
+    assert gap > 1e-3, f"the members' R_E differ by at most {gap:g}"
