@@ -217,10 +217,15 @@ def parity_sample(
 # -- a completed run ------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Ratios:
-    """``ratios.npz``: log eta per skill ``[Z, N]`` and of the expert members ``[M, N]``."""
+    """``ratios.npz``: log eta per skill ``[Z, N]`` and of the expert members ``[M, N]`` over
+    the offline rows; with terminals in the data, the absorbing state's (``[Z]``, ``[M]``,
+    standing for ``absorbing_count`` rows; empty and 0 without terminals)."""
 
     log_eta: NDArray[np.float32]
     log_eta_expert: NDArray[np.float32]
+    log_eta_absorbing: NDArray[np.float32]
+    log_eta_expert_absorbing: NDArray[np.float32]
+    absorbing_count: int
 
 
 @dataclass(frozen=True)
@@ -249,7 +254,10 @@ class CompletedRun:
         path = self.path / RATIOS
         try:
             with np.load(path, allow_pickle=False) as f:
-                return Ratios(f["log_eta"], f["log_eta_expert"])
+                return Ratios(
+                    f["log_eta"], f["log_eta_expert"], f["log_eta_absorbing"],
+                    f["log_eta_expert_absorbing"], int(f["absorbing_count"]),
+                )
         except (OSError, KeyError, ValueError) as exc:
             raise UserError(f"{path}: cannot be read ({exc})") from None
 
@@ -411,7 +419,14 @@ def write_policies(run_dir: Path, policies: SavedPolicies) -> None:
 
 def write_ratios(run_dir: Path, ratios: Ratios) -> None:
     buffer = io.BytesIO()
-    np.savez(buffer, log_eta=ratios.log_eta, log_eta_expert=ratios.log_eta_expert)
+    np.savez(
+        buffer,
+        log_eta=ratios.log_eta,
+        log_eta_expert=ratios.log_eta_expert,
+        log_eta_absorbing=ratios.log_eta_absorbing,
+        log_eta_expert_absorbing=ratios.log_eta_expert_absorbing,
+        absorbing_count=np.int64(ratios.absorbing_count),
+    )
     atomic_write_bytes(run_dir / RATIOS, buffer.getvalue())
 
 

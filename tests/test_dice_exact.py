@@ -59,13 +59,16 @@ def test_ratio_helpers() -> None:
 
 
 def _tabular_files(
-    tmp_path: Path, terminal_state: int | None = None
+    tmp_path: Path,
+    terminal_state: int | None = None,
+    terminal_rate: float = 1.0,
+    episodes: int = 150,
 ) -> tuple[Path, Path, dict[str, np.ndarray]]:
     """A random 6-state, 2-action MDP; D_O from a uniform behaviour, D_E from a biased one.
 
     With ``terminal_state``, entering that state by action 1 ends the episode with a terminal
-    transition (no bootstrap; by action 0 the episode goes on from there, so the state is
-    also observed); otherwise every episode runs to the time limit.
+    transition with probability ``terminal_rate`` (by action 0 the episode goes on from
+    there, so the state is also observed); otherwise every episode runs to the time limit.
     """
     rng = np.random.default_rng(7)
     states, horizon = 6, 15
@@ -83,17 +86,20 @@ def _tabular_files(
                 a = int(rng.random() < p_action_1)
                 s2 = int(rng.choice(states, p=p[s, a]))
                 s_list.append(s), a_list.append(a), n_list.append(s2), ep_list.append(ep)
-                if s2 == terminal_state and a == 1:
+                if s2 == terminal_state and a == 1 and rng.random() < terminal_rate:
+                    t_list.append(len(s_list) - 1)
                     break
                 s = s2
         return s_list, a_list, n_list, ep_list
 
-    s, a, s2, ep = rollouts(150, 0.5)
+    t_list: list[int] = []
+    s, a, s2, ep = rollouts(episodes, 0.5)
     n = len(s)
     ends = np.zeros(n, bool)
     ends[np.flatnonzero(np.diff(ep))] = True
     ends[-1] = True
-    terminals = (np.array(s2) == terminal_state) & (np.array(a) == 1)  # none without one
+    terminals = np.zeros(n, bool)
+    terminals[t_list] = True  # none without a terminal state
     timeouts = ends & ~terminals
     dataset = tmp_path / "tabular.npz"
     np.savez(
@@ -119,6 +125,7 @@ def _tabular_files(
             )
         ),
     )
+    t_list = []
     es, _, _, eep = rollouts(40, 0.9)
     traces = tmp_path / "expert.npz"
     np.savez(
@@ -180,9 +187,13 @@ def _scipy_ratios(reward: np.ndarray, tab: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def _phase0(
-    tmp_path: Path, terminal_state: int | None = None, **overrides: object
+    tmp_path: Path,
+    terminal_state: int | None = None,
+    terminal_rate: float = 1.0,
+    episodes: int = 150,
+    **overrides: object,
 ) -> tuple[SkillTrainer, dict[str, np.ndarray]]:
-    dataset, traces, tab = _tabular_files(tmp_path, terminal_state)
+    dataset, traces, tab = _tabular_files(tmp_path, terminal_state, terminal_rate, episodes)
     torch.set_num_threads(1)
     config = config_from_dict(_config(dataset, traces, **overrides))
     trainer = SkillTrainer(config, prepare(config, []))
@@ -209,28 +220,73 @@ def test_phase0_ratios_match_the_exact_optimum(tmp_path: Path) -> None:
     assert exact.std() > 0.1  # the problem is not trivial: the ratios do vary
 
 
-def test_phase0_ratios_with_terminals_match_the_exact_optimum(tmp_path: Path) -> None:
-    """Entering state 4 by action 1 ends the episode (82 of 150 episodes): the trainer's
-    terminal mask must match the objective in which a terminal transition does not bootstrap.
+def _scipy_ratios_absorbing(
+    reward: np.ndarray, tab: dict[str, np.ndarray], count: int
+) -> tuple[np.ndarray, float]:
+    """The exact minimiser of the KL dual with the absorbing state (docs/method.md,
+    "Terminals"), solved independently: a terminal transition s -> s_abs bootstraps from
+    V(s_abs), and s_abs -> s_abs stands for ``count`` rows of the data. ``reward``: R_E of the
+    N offline rows, then R_E(s_abs). Returns the N rows' ratios and the absorbing row's."""
+    s, ep, done = tab["s"], tab["ep"], tab["terminals"]
+    absorbing = 6
+    s2 = np.where(done, absorbing, tab["s2"])  # terminals enter s_abs
+    s_all = np.append(s, absorbing)  # the absorbing self-loop, last
+    s2_all = np.append(s2, absorbing)
+    weight = np.append(np.ones(len(s)), count)  # its multiplicity
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(ep)) + 1])
+    s0 = s[starts]
 
-    A normalised occupancy leaves no mass for transitions that end the trajectory, so the
-    dual has no finite minimiser: V grows without bound and the terminal transitions' ratios
-    go to 0 (docs/method.md, Terminals). Compare those in absolute terms, the others
-    relatively."""
+    def objective(v: np.ndarray) -> tuple[float, np.ndarray]:
+        e = reward + GAMMA * v[s2_all] - v[s_all]
+        lse = logsumexp(e, b=weight)
+        w = weight * np.exp(e - lse)  # the softmax over the rows the entries stand for
+        grad = (1 - GAMMA) * np.bincount(s0, minlength=len(v)) / len(s0)
+        grad += GAMMA * np.bincount(s2_all, weights=w, minlength=len(v))
+        grad -= np.bincount(s_all, weights=w, minlength=len(v))
+        return (1 - GAMMA) * v[s0].mean() + lse - np.log(weight.sum()), grad
+
+    result = minimize(objective, np.zeros(7), jac=True, method="L-BFGS-B",
+                      options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000})
+    v = result.x
+    e = reward + GAMMA * v[s2_all] - v[s_all]
+    eta = np.exp(e - logsumexp(e, b=weight) + np.log(weight.sum()))
+    return eta[:-1], float(eta[-1])
+
+
+def test_phase0_ratios_with_terminals_match_the_absorbing_optimum(tmp_path: Path) -> None:
+    """Entering state 4 by action 1 ends the episode (74 of 150 episodes): the trainer's
+    ratios must be the exact optimum of the problem with its absorbing state, row by row,
+    terminal rows and the absorbing state included."""
     trainer, tab = _phase0(tmp_path, terminal_state=4)
     done = tab["terminals"]
-    assert done.sum() > 50 and float(trainer.not_done.sum()) == len(done) - done.sum()
-    reward = trainer.reward_expert[0].double().numpy()
-    exact = _scipy_ratios(reward, tab)
+    assert done.sum() > 50 and trainer.absorbing > done.sum()
+    reward = trainer.reward_expert[0].double().numpy()  # [N + 1]: the absorbing row last
+    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.absorbing)
     ours = trainer.log_eta_expert[0].double().exp().numpy()
-    go_on = {k: v[~done] for k, v in tab.items()}
-    rel = _max_relative_error(ours[~done], exact[~done], go_on)
-    assert rel < 0.05, f"max relative error {rel:.3f} on the non-terminal transitions"
-    assert np.abs(ours[done] - exact[done]).max() < 0.01
-    # the mask matters: bootstrapping through the terminals gives them weight
-    unmasked = _scipy_ratios(reward, tab | {"terminals": np.zeros_like(done)})
-    assert unmasked[done].mean() > 0.3
-    assert _max_relative_error(unmasked[~done], exact[~done], go_on) > 0.05
+    rel = _max_relative_error(ours[:-1], exact, tab)
+    assert rel < 0.05, f"max relative error {rel:.3f}"
+    assert abs(ours[-1] - exact_absorbing) <= 0.05 * exact_absorbing + 1e-3
+    assert float(ours[:-1][done].mean()) > 0.01  # terminal rows keep a determined weight
+
+
+def test_rare_expert_looking_terminals_get_the_absorbing_optimum(tmp_path: Path) -> None:
+    """Terminals rare (43 rows in 29,703), entering state 4, which the expert visits too
+    (8.8% of its states, 13.0% of the offline rows): the terminal rows' weights must match
+    the exact optimum with the absorbing state, row by row, not whatever the values
+    extrapolate to there (the walker's 45 terminal rows among 54k got a mean weight of 16.6)."""
+    trainer, tab = _phase0(
+        tmp_path, terminal_state=4, terminal_rate=0.03, episodes=2000,
+        expert_value_steps=3000,
+    )
+    done = tab["terminals"]
+    assert 20 <= done.sum() <= 100 and len(done) > 25_000
+    reward = trainer.reward_expert[0].double().numpy()
+    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.absorbing)
+    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    rel_terminal = float((np.abs(ours[:-1][done] - exact[done]) / exact[done]).max())
+    assert rel_terminal < 0.05, f"terminal rows: max relative error {rel_terminal:.3f}"
+    assert _max_relative_error(ours[:-1], exact, tab) < 0.05
+    assert abs(ours[-1] - exact_absorbing) <= 0.05 * exact_absorbing + 1e-3
 
 
 def test_doi_phase1_below_unit_imitation_weight_matches_the_exact_optimum(

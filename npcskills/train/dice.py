@@ -19,39 +19,68 @@ def advantages(
     return reward + gamma * not_done * next_value - value
 
 
-def kl_dual_loss(e: Tensor, initial_value: Tensor, gamma: float) -> Tensor:
+def kl_dual_loss(
+    e: Tensor, initial_value: Tensor, gamma: float, log_count: Tensor | None = None
+) -> Tensor:
     """The KL dual per row: (1 - gamma) * mean V(s0) + logsumexp_batch(e) - log(batch).
 
     e: [Z, B] advantages, initial_value: [Z, B0] values of initial states -> [Z].
+    ``log_count`` [..., B]: log-multiplicities of the batch's rows (the absorbing row stands
+    for many identical rows), so that the mean inside the log is over the rows they stand
+    for; None: every row once.
     logsumexp, never log(mean(exp(e))), which overflows (docs/method.md, step 2).
     """
-    batch = e.shape[-1]
-    return (1.0 - gamma) * initial_value.mean(dim=-1) + torch.logsumexp(e, dim=-1) - math.log(batch)
+    start = (1.0 - gamma) * initial_value.mean(dim=-1)
+    if log_count is None:
+        return start + torch.logsumexp(e, dim=-1) - math.log(e.shape[-1])
+    log_count = log_count.expand_as(e)
+    return start + torch.logsumexp(e + log_count, dim=-1) - torch.logsumexp(log_count, dim=-1)
 
 
-def log_ratios(e_all: Tensor) -> Tensor:
-    """log eta = e - logsumexp_N(e) + log N, so that mean(eta) = 1; e_all: [Z, N]."""
-    n = e_all.shape[-1]
-    return e_all - torch.logsumexp(e_all, dim=-1, keepdim=True) + math.log(n)
+def log_ratios(e_all: Tensor, log_count: Tensor | None = None) -> Tensor:
+    """log eta = e - logsumexp_N(e) + log N, so that mean(eta) = 1; e_all: [Z, N]. With
+    ``log_count`` [N], the mean is over the rows the entries stand for."""
+    if log_count is None:
+        n = e_all.shape[-1]
+        return e_all - torch.logsumexp(e_all, dim=-1, keepdim=True) + math.log(n)
+    total = torch.logsumexp(log_count, dim=-1)
+    return e_all - torch.logsumexp(e_all + log_count, dim=-1, keepdim=True) + total
 
 
-def kl_estimate(log_eta: Tensor, log_eta_expert: Tensor) -> Tensor:
+def _mean(x: Tensor, log_count: Tensor | None) -> Tensor:
+    """Mean over the last axis, each entry counted exp(log_count) times."""
+    if log_count is None:
+        return x.mean(dim=-1)
+    count = log_count.exp()
+    return (x * count).sum(dim=-1) / count.sum()
+
+
+def kl_estimate(
+    log_eta: Tensor, log_eta_expert: Tensor, log_count: Tensor | None = None
+) -> Tensor:
     """phi_z = mean_N[eta_z * (log eta_z - log eta_E)], an estimate of KL(d_z || d_E); [Z]."""
-    return (log_eta.exp() * (log_eta - log_eta_expert)).mean(dim=-1)
+    return _mean(log_eta.exp() * (log_eta - log_eta_expert), log_count)
 
 
-def effective_sample_size(log_eta: Tensor) -> Tensor:
+def effective_sample_size(log_eta: Tensor, log_count: Tensor | None = None) -> Tensor:
     """(sum eta)^2 / sum eta^2 per row, computed in log space; [Z]."""
-    return (2 * torch.logsumexp(log_eta, dim=-1) - torch.logsumexp(2 * log_eta, dim=-1)).exp()
+    if log_count is None:
+        return (2 * torch.logsumexp(log_eta, dim=-1) - torch.logsumexp(2 * log_eta, dim=-1)).exp()
+    first = torch.logsumexp(log_eta + log_count, dim=-1)
+    return (2 * first - torch.logsumexp(2 * log_eta + log_count, dim=-1)).exp()
 
 
-def pairwise_l1(log_eta: Tensor) -> float:
+def pairwise_l1(log_eta: Tensor, log_count: Tensor | None = None) -> float:
     """Mean over skill pairs i < j of mean_N |eta_i - eta_j| (0 for a single skill)."""
     z = log_eta.shape[0]
     if z < 2:
         return 0.0
     eta = log_eta.exp()
-    total = sum((eta[i] - eta[j]).abs().mean().item() for i in range(z) for j in range(i + 1, z))
+    total = sum(
+        _mean((eta[i] - eta[j]).abs(), log_count).item()
+        for i in range(z)
+        for j in range(i + 1, z)
+    )
     return total / (z * (z - 1) / 2)
 
 

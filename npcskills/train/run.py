@@ -240,11 +240,10 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
     wall = previous_seconds + time.perf_counter() - started
     summary = build_summary(config, data, trainer, wall, run_dir)
     rundir.write_policies(run_dir, saved_policies(config, data, trainer))
-    rundir.write_ratios(
-        run_dir,
-        rundir.Ratios(trainer.log_eta.numpy(), trainer.log_eta_expert.numpy()),
-    )
+    rundir.write_ratios(run_dir, ratios_of(trainer))
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
+    for line in summary["terminal_diagnostics"]["warnings"]:
+        log(line, warn=True)
     if summary["constraints_met"] is False:
         above = [
             f"{z} ({v:.3f})"
@@ -266,12 +265,14 @@ def build_summary(
     import torch
 
     from npcskills.train import dice
+    from npcskills.train.diagnostics import terminal_diagnostics
 
     with torch.no_grad():
         phi = trainer.kl_estimates()  # unclipped: the constraint as it stands
-        used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on
-        eta = used.exp().numpy()  # [Z, N]
-        ess = dice.effective_sample_size(used)
+        used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on, [Z, R]
+        eta = used[:, : trainer.n].exp().numpy()  # [Z, N], the offline rows
+        eta = eta / eta.mean(axis=1, keepdims=True)  # weighted means over the offline rows
+        ess = dice.effective_sample_size(used, trainer.log_count)
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
     styles, expert_means = [], []
@@ -295,6 +296,22 @@ def build_summary(
         )
     }
     accuracy = trainer.expert_accuracy
+    n = trainer.n
+    with torch.no_grad():
+        failure = terminal_diagnostics(
+            episode_ids=data.dataset.episode_ids,
+            terminals=data.dataset.terminals,
+            observations=raw,
+            observation_names=tuple(data.dataset.metadata.observation_names),
+            trace_states=data.traces.observations,
+            trace_names=tuple(data.traces.feature_names),
+            expert_features=tuple(data.expert_features),
+            log_eta_expert=trainer.log_eta_expert[:, :n].numpy(),
+            log_eta=used[:, :n].numpy(),
+            reward_rows=trainer.reward_expert[0, :n].numpy(),
+            reward_expert_states=trainer.expert_state_rewards()[0].numpy(),
+            skills_have_own_ratios=trainer.algorithm.skill_ratios != "uniform",
+        )
     summary = {
         "status": "completed",
         "env": config.character or data.dataset.metadata.env,
@@ -306,7 +323,7 @@ def build_summary(
         "kl_within_eps": within,
         "constraints_met": None if within is None else all(within),
         "imitation_weights": [float(v) for v in trainer.ratio_weights],
-        "ratio_l1_pairwise": dice.pairwise_l1(used),
+        "ratio_l1_pairwise": dice.pairwise_l1(used, trainer.log_count),
         "effective_sample_size": [float(v) for v in ess],
         "discriminator": {
             "expert_vs_offline_accuracy": accuracy,
@@ -317,6 +334,8 @@ def build_summary(
         "expert_feature_means": expert_means,
         "expert_traces_means": traces_means,
         "coverage_warning": bool(accuracy >= COVERAGE_ACCURACY),
+        "terminal_diagnostics": failure,
+        "absorbing_rows": int(trainer.absorbing),
         # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
         # figure. An epsilon above it makes uniform weights feasible, which does not make the
         # constraint slack at the diversity optimum (docs/method.md, "Choosing epsilon").
@@ -334,6 +353,23 @@ def build_summary(
     }
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
+
+
+def ratios_of(trainer: Any) -> rundir.Ratios:
+    """The final log-ratios over the offline rows, and the absorbing state's apart."""
+    n = trainer.n
+    log_eta, log_eta_e = trainer.log_eta.numpy(), trainer.log_eta_expert.numpy()
+    return rundir.Ratios(
+        log_eta=log_eta[:, :n],
+        log_eta_expert=log_eta_e[:, :n],
+        log_eta_absorbing=log_eta[:, n:].reshape(-1)
+        if trainer.absorbing
+        else np.zeros(0, np.float32),
+        log_eta_expert_absorbing=log_eta_e[:, n:].reshape(-1)
+        if trainer.absorbing
+        else np.zeros(0, np.float32),
+        absorbing_count=int(trainer.absorbing),
+    )
 
 
 CONSTRAINT_TOLERANCE = 1.1

@@ -64,20 +64,19 @@ class SkillTrainer:
         self.skill_fit_rows, self.skill_holdout_rows = holdout_split(
             ds.episode_ids, HOLDOUT_SHARE, config.seed
         )  # [N_fit], [N_held]: whole episodes, so neighbouring rows do not leak
-        self.not_done = torch.from_numpy((~ds.terminals).astype(np.float32))  # [N]
         self.initial_index = torch.from_numpy(ds.episode_starts)  # [episodes]
-        self.expert = torch.from_numpy(data.expert_states)  # [T, E]
         self.expert_columns = torch.from_numpy(data.expert_columns)
         self.diversity_columns = torch.from_numpy(data.diversity_columns)
         n, d = self.obs.shape
         z, h = config.skills, list(config.hidden)
         self.n = n
+        self._absorbing_rows(ds, data)
         self.members = z if self.algorithm.member_per_skill else 1
         # one state discriminator per expert-value member: smodice's members are independent
         # SMODICE experts from R_E on (own initialisation and minibatches)
-        self.state_disc = EnsembleMLP(self.members, len(data.expert_columns), h, 1)
-        self.expert_value = EnsembleMLP(self.members, d, h, 1)
-        self.values = EnsembleMLP(z, d, h, 1)
+        self.state_disc = EnsembleMLP(self.members, self.expert.shape[1], h, 1)
+        self.expert_value = EnsembleMLP(self.members, self.value_in.shape[1], h, 1)
+        self.values = EnsembleMLP(z, self.value_in.shape[1], h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
         self.policies = TanhGaussianPolicies(
             z, d, self.unit_actions.shape[1], config.policy_layers()
@@ -94,9 +93,10 @@ class SkillTrainer:
             for name, module in self.modules.items()
         }
         self.mu = torch.full((z,), float(config.mu_init))  # [Z]
-        self.reward_expert = torch.zeros(self.members, n)  # [M, N], R_E(s) = D(Pi_E(s))
-        self.log_eta_expert = torch.zeros(self.members, n)  # [M, N]
-        self.log_eta = torch.zeros(z, n)  # [Z, N], unclipped
+        r = self.rows
+        self.reward_expert = torch.zeros(self.members, r)  # [M, R], R_E(s) = D(Pi_E(s))
+        self.log_eta_expert = torch.zeros(self.members, r)  # [M, R]
+        self.log_eta = torch.zeros(z, r)  # [Z, R], unclipped
         self.ratio_weights = self.imitation_weights().clone()  # [Z], the w behind log_eta
         self.phase, self.step, self.iteration = self.algorithm.phases[0], 0, 0
         self.expert_accuracy = math.nan
@@ -104,6 +104,52 @@ class SkillTrainer:
         self.skill_labels: Tensor | None = None  # [N] k-means partition, for skill_init
         self._reward: Tensor | None = None  # [Z, N] Phase-1 reward, derived, not saved
         self._recent: list[float] = []
+
+    def _absorbing_rows(self, ds: Any, data: PreparedData) -> None:
+        """The value and discriminator data, with terminals made into an absorbing state.
+
+        A terminal transition s -> s' leads into an absorbing state s_abs that loops on itself
+        (Kostrikov et al., ICLR 2019, "Discriminator-Actor-Critic"): it becomes s -> s_abs with
+        a bootstrapped V(s_abs), and s_abs enters the offline data as one row standing for
+        ``absorbing_count`` identical self-loops (every terminated episode padded to the
+        longest episode's length). R_E(s_abs) is learned by the state discriminator like any
+        state's (the expert never reaches it), and V(s_abs) is fitted on that whole mass, so
+        the weights of the rare terminal rows are well determined (docs/method.md,
+        "Terminals"). Rows: ``R = N + 1`` (the absorbing row last) when the data has
+        terminals, else ``R = N`` and the data are as they were.
+        """
+        n = self.n
+        terminals = torch.from_numpy(ds.terminals)  # [N] bool
+        count = absorbing_count(ds.episode_ids, ds.terminals)
+        self.absorbing = count
+        self.rows = n + (1 if count else 0)
+        expert = torch.from_numpy(data.expert_states)  # [T, E]
+        own = self.obs[:, self.expert_columns]  # [N, E]
+        if not count:
+            self.value_in, self.value_next_in = self.obs, self.next_obs  # [N, D]
+            self.not_done = (~terminals).float()  # [N]
+            self.disc_in, self.expert = own, expert  # [N, E], [T, E]
+            self.log_count: Tensor | None = None
+            return
+
+        def flagged(x: Tensor, flag: float) -> Tensor:
+            return torch.cat([x, torch.full((len(x), 1), flag)], dim=1)
+
+        d, e = self.obs.shape[1], own.shape[1]
+        absorbing = torch.zeros(1, d + 1)
+        absorbing[0, d] = 1.0  # features 0, flag 1: [1, D + 1]
+        self.value_in = torch.cat([flagged(self.obs, 0.0), absorbing])  # [R, D + 1]
+        nxt = torch.cat([flagged(self.next_obs, 0.0), absorbing])  # [R, D + 1]
+        nxt[:n][terminals] = absorbing  # a terminal transition enters s_abs
+        self.value_next_in = nxt
+        self.not_done = torch.ones(self.rows)  # [R]: s_abs bootstraps, terminals lead into it
+        absorbing_e = torch.zeros(1, e + 1)
+        absorbing_e[0, e] = 1.0
+        self.disc_in = torch.cat([flagged(own, 0.0), absorbing_e])  # [R, E + 1]
+        self.expert = flagged(expert, 0.0)  # [T, E + 1]
+        log_count = torch.zeros(self.rows)
+        log_count[n] = math.log(count)
+        self.log_count = log_count  # [R]
 
     # -- schedule ----------------------------------------------------------------------------
     def phase_steps(self, phase: str) -> int:
@@ -213,7 +259,18 @@ class SkillTrainer:
 
     def _initial_states(self, members: int) -> Tensor:
         pick = self._indices(members, len(self.initial_index))
-        return self.obs[self.initial_index[pick]]  # [members, B0, D]
+        return self.value_in[self.initial_index[pick]]  # [members, B0, D]
+
+    def _virtual_rows(self, members: int) -> tuple[Tensor, Tensor | None]:
+        """[members, B] rows of the value data, drawn uniformly over the rows they stand for
+        (the absorbing row with its multiplicity), and their log-multiplicities for the dual
+        (None: drawn, each counts once). The whole data when B covers it (exact)."""
+        b, total = self.config.batch_size, self.n + self.absorbing
+        if b >= total:
+            rows = torch.arange(self.rows).expand(members, self.rows)
+            return rows, None if self.log_count is None else self.log_count[rows]
+        draw = torch.randint(total, (members, b), generator=self.generator)
+        return draw.clamp(max=self.rows - 1), None
 
     # -- Phase 0: the expert ratios ----------------------------------------------------------
     def _disc_logits(self, x: Tensor) -> Tensor:
@@ -223,8 +280,8 @@ class SkillTrainer:
     def _discriminator_step(self) -> float:
         b, m = self.config.batch_size, self.members
         expert = self.expert[torch.randint(len(self.expert), (m, b), generator=self.generator)]
-        offline_rows = torch.randint(self.n, (m, b), generator=self.generator)
-        offline = self.obs[offline_rows][..., self.expert_columns]  # [M, B, E]
+        offline_rows = torch.randint(self.n + self.absorbing, (m, b), generator=self.generator)
+        offline = self.disc_in[offline_rows.clamp(max=self.rows - 1)]  # [M, B, E]
         bce = (
             F.softplus(-self._disc_logits(expert)).mean(dim=1)
             + F.softplus(self._disc_logits(offline)).mean(dim=1)
@@ -246,30 +303,34 @@ class SkillTrainer:
 
     @torch.no_grad()
     def _finish_discriminator(self) -> None:
-        self.reward_expert = self._chunked(
-            lambda s: self._disc_logits(s[:, self.expert_columns]), self.obs
-        )
+        self.reward_expert = self._chunked(self._disc_logits, self.disc_in)  # [M, R]
         expert_hits = (self._chunked(self._disc_logits, self.expert) > 0).float().mean()
-        offline_hits = (self.reward_expert < 0).float().mean()
+        offline_hits = (self.reward_expert[:, : self.n] < 0).float().mean()
         self.expert_accuracy = float((expert_hits + offline_hits) / 2)
+
+    @torch.no_grad()
+    def expert_state_rewards(self) -> Tensor:
+        """R_E of the expert traces' states, [M, T]."""
+        return self._chunked(self._disc_logits, self.expert)
 
     def _values_of(self, module: nn.Module, states: Tensor) -> Tensor:
         out: Tensor = module(states)[..., 0]
         return out  # [members, B, D] -> [members, B]
 
     def _dual_step(self, name: str, module: nn.Module, reward: Tensor) -> float:
-        """One KL-dual step for ``module``'s members; reward: [members, N]."""
+        """One KL-dual step for ``module``'s members; reward: [members, R]."""
         members = reward.shape[0]
-        idx = self._indices(members, self.n)  # [members, B]
+        idx, log_count = self._virtual_rows(members)  # [members, B]
         e = dice.advantages(
             torch.gather(reward, 1, idx),
-            self._values_of(module, self.obs[idx]),
-            self._values_of(module, self.next_obs[idx]),
+            self._values_of(module, self.value_in[idx]),
+            self._values_of(module, self.value_next_in[idx]),
             self.not_done[idx],
             self.config.gamma,
         )
         loss = dice.kl_dual_loss(
-            e, self._values_of(module, self._initial_states(members)), self.config.gamma
+            e, self._values_of(module, self._initial_states(members)), self.config.gamma,
+            log_count,
         ).sum()
         self._apply(name, loss)
         return float(loss.detach()) / members
@@ -279,11 +340,11 @@ class SkillTrainer:
 
     @torch.no_grad()
     def _all_log_ratios(self, module: nn.Module, reward: Tensor) -> Tensor:
-        """log eta over the whole dataset for every member of ``module``; [members, N]."""
-        v = self._chunked(lambda s: self._values_of(module, s), self.obs)
-        v_next = self._chunked(lambda s: self._values_of(module, s), self.next_obs)
+        """log eta over the whole dataset for every member of ``module``; [members, R]."""
+        v = self._chunked(lambda s: self._values_of(module, s), self.value_in)
+        v_next = self._chunked(lambda s: self._values_of(module, s), self.value_next_in)
         e = dice.advantages(reward, v, v_next, self.not_done, self.config.gamma)
-        return dice.log_ratios(e)
+        return dice.log_ratios(e, self.log_count)
 
     def weight_log_ratios(self, log_eta: Tensor) -> Tensor:
         """The log-weights that the skill discriminator, k-means and BC use: ``log_eta``
@@ -340,13 +401,15 @@ class SkillTrainer:
 
     @torch.no_grad()
     def phase1_reward(self) -> Tensor:
-        """R_z(s, a) for every skill and sample, [Z, N] (q and mu are fixed in Phase 1)."""
+        """R_z(s, a) for every skill and sample, [Z, R] (q and mu are fixed in Phase 1).
+        The absorbing state has no diversity features: its r_div is 0 (q uniform)."""
         z = self.config.skills
         log_q_heads = self.skill_log_probs(self.obs)  # [K, N, Z]
         log_q = torch.logsumexp(log_q_heads, dim=0) - math.log(log_q_heads.shape[0])  # mean q
         r_div = dice.diversity_reward(log_q, z).T  # [Z, N]
         if self.config.disdain_beta > 0 and log_q_heads.shape[0] > 1:
             r_div = r_div + self.config.disdain_beta * dice.disdain_bonus(log_q_heads)
+        r_div = F.pad(r_div, (0, self.rows - self.n))  # [Z, R]
         w = self.imitation_weights()[:, None]  # [Z, 1]
         # The Lagrangian of Phase 3, (1 - w) E[r_div] + w (epsilon - KL(d_z || d_E)), is
         # (1 - w) E[r_div] + w E[log eta_E] - w KL(d_z || d_O): the KL to d_O carries the
@@ -409,7 +472,7 @@ class SkillTrainer:
             reference = torch.logsumexp(self.log_eta, dim=0) - math.log(len(self.log_eta))
         else:
             reference = self.log_eta_expert[0]
-        return dice.kl_estimate(self.log_eta, reference)
+        return dice.kl_estimate(self.log_eta, reference, self.log_count)
 
     @torch.no_grad()
     def _finish_iteration(self) -> None:
@@ -427,12 +490,12 @@ class SkillTrainer:
         metrics: dict[str, float] = {"iteration": float(self.iteration)}
         weights = self.ratio_weights
         used = self.weight_log_ratios(self.log_eta)
-        ess = dice.effective_sample_size(used)
+        ess = dice.effective_sample_size(used, self.log_count)
         for z in range(self.config.skills):
             metrics[f"train/kl/{z}"] = float(phi[z])
             metrics[f"train/imitation_weight/{z}"] = float(weights[z])
             metrics[f"train/ess/{z}"] = float(ess[z])
-        metrics["train/ratio_l1_pairwise"] = dice.pairwise_l1(used)
+        metrics["train/ratio_l1_pairwise"] = dice.pairwise_l1(used, self.log_count)
         metrics["train/skill_accuracy"] = self.skill_accuracy()
         metrics["train/expert_accuracy"] = self.expert_accuracy
         metrics["train/recent_loss"] = float(np.mean(self._recent)) if self._recent else math.nan
@@ -510,6 +573,19 @@ class SkillTrainer:
 
 
 @torch.no_grad()
+def absorbing_count(episode_ids: Any, terminals: Any) -> int:
+    """How many self-loops of the absorbing state the data stands for: every episode that
+    ends in a terminal, padded to the length of the longest episode (at least one each);
+    0 when nothing terminates."""
+    ids = np.asarray(episode_ids)
+    ends = np.flatnonzero(np.asarray(terminals))
+    if len(ends) == 0:
+        return 0
+    episodes, lengths = np.unique(ids, return_counts=True)
+    length_of = dict(zip(episodes.tolist(), lengths.tolist()))
+    return int(sum(max(1, int(lengths.max()) - length_of[int(ids[row])]) for row in ends))
+
+
 def holdout_split(episode_ids: Any, share: float, seed: int) -> tuple[Tensor, Tensor]:
     """Row indices of the fitting and the held-out episodes ([N_fit], [N_held]): a seeded
     ``share`` of the episodes (at least one, none when there is only one episode)."""
