@@ -226,6 +226,7 @@ class Ratios:
     log_eta_absorbing: NDArray[np.float32]
     log_eta_expert_absorbing: NDArray[np.float32]
     absorbing_count: int
+    reward_expert: NDArray[np.float32]  # (M, N) the state discriminator's R_E of each row
 
 
 @dataclass(frozen=True)
@@ -257,6 +258,7 @@ class CompletedRun:
                 return Ratios(
                     f["log_eta"], f["log_eta_expert"], f["log_eta_absorbing"],
                     f["log_eta_expert_absorbing"], int(f["absorbing_count"]),
+                    f["reward_expert"],
                 )
         except (OSError, KeyError, ValueError) as exc:
             raise UserError(f"{path}: cannot be read ({exc})") from None
@@ -426,6 +428,7 @@ def write_ratios(run_dir: Path, ratios: Ratios) -> None:
         log_eta_absorbing=ratios.log_eta_absorbing,
         log_eta_expert_absorbing=ratios.log_eta_expert_absorbing,
         absorbing_count=np.int64(ratios.absorbing_count),
+        reward_expert=ratios.reward_expert,
     )
     atomic_write_bytes(run_dir / RATIOS, buffer.getvalue())
 

@@ -43,3 +43,19 @@ def test_pairwise_distances() -> None:
     assert out["min_pairwise"] == pytest.approx(1.0)
     assert out["mean_pairwise"] == pytest.approx((5.0 + 1.0 + np.hypot(3, 3)) / 3)
     assert pairwise_distances(psi[:1]) == {"mean_pairwise": 0.0, "min_pairwise": 0.0}
+
+
+def test_identifiability_and_closest_pair() -> None:
+    from npcskills.evaluate.metrics import closest_pair_separation, identifiability
+
+    rng = np.random.default_rng(0)
+    apart = [rng.normal(loc=3.0 * z, scale=0.1, size=(6, 2)) for z in range(3)]
+    assert identifiability(apart) == 1.0
+    same = [rng.normal(size=(50, 2)) for _ in range(3)]
+    assert identifiability(same) < 0.6  # chance is 1/3
+    assert identifiability([np.zeros((1, 2)), np.ones((3, 2))]) is None  # LOO needs 2
+    # one episode, left out, is nearer to the other skill: LOO must count it as a miss
+    tricky = [np.array([[0.0], [0.0], [2.0]]), np.array([[2.2], [2.2]])]
+    assert identifiability(tricky) == 4 / 5
+    means = np.array([[0.0, 0.0], [0.1, 0.5], [3.0, 3.0]])
+    assert closest_pair_separation(means) == {"separation": 0.5, "pair": [0, 1]}

@@ -172,6 +172,14 @@ def table(result: dict[str, Any]) -> str:
             f"{who['algorithm']}: successor features mean pairwise {sf['mean_pairwise']:.3f}, "
             f"min {sf['min_pairwise']:.3f}"
         )
+        ident = who.get("skill_identifiability")
+        line += f"; identifiability {_fmt(ident)} (chance {1 / len(who['skills']):.2f})"
+        pair = who.get("closest_pair_separation") or {}
+        if pair.get("pair"):
+            line += (f"; closest pair {pair['pair']} apart by {pair['separation']:.2f} offline "
+                     "std")
+        falls = [s["falls"] for s in who["skills"]]
+        line += f"; falls {falls}"
         if "blocked" in who:
             line += f"; blocked: any-skill success {who['blocked']['any_skill_success']:.2f}"
         lines.append(line)

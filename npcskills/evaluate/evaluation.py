@@ -24,7 +24,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
-from npcskills.evaluate.metrics import knn_kl, pairwise_distances, successor_features
+from npcskills.evaluate.metrics import (
+    closest_pair_separation,
+    identifiability,
+    knn_kl,
+    pairwise_distances,
+    successor_features,
+)
 from npcskills.fileio import finite_for_json
 from npcskills.rollout import BatchPolicy, Episode, feature_means, run_episodes
 from npcskills.rundir import CompletedRun, load_completed
@@ -219,6 +225,12 @@ def evaluate(
     run: LoadedRun, episodes: int, seed: int, blocked: bool
 ) -> tuple[dict[str, Any], list[list[Episode]]]:
     rows, distances, rollouts = skill_figures(run, episodes, seed)
+    per_episode = [
+        np.stack([run.normalise(e.observations, run.diversity_features).mean(axis=0)
+                  for e in eps])
+        for eps in rollouts
+    ]  # Z x (E, |Dv|): each episode's mean diversity features, in offline stds
+    separation = closest_pair_separation(np.stack([p.mean(axis=0) for p in per_episode]))
     result: dict[str, Any] = {
         "run_id": run.summary.get("run_id"),
         "algorithm": run.summary["algorithm"],
@@ -228,6 +240,8 @@ def evaluate(
         "expert": expert_figures(run),
         "skills": rows,
         "successor_feature_distance": distances,
+        "skill_identifiability": identifiability(per_episode),
+        "closest_pair_separation": separation,
         "expert_features": list(run.expert_features),
         "diversity_features": list(run.diversity_features),
     }

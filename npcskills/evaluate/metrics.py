@@ -64,3 +64,39 @@ def pairwise_distances(psi: NDArray[np.floating]) -> dict[str, float]:
         return {"mean_pairwise": 0.0, "min_pairwise": 0.0}
     dists = [float(np.linalg.norm(psi[i] - psi[j])) for i in range(z) for j in range(i + 1, z)]
     return {"mean_pairwise": float(np.mean(dists)), "min_pairwise": float(np.min(dists))}
+
+
+def identifiability(episode_features: Sequence[NDArray[np.floating]]) -> float | None:
+    """Leave-one-out accuracy of a nearest-centroid classifier that tells the skill from one
+    episode's feature vector. ``episode_features[z]`` is (E_z, d): one row per episode of
+    skill z, already normalised. 1/|Z| is chance; None with fewer than two episodes a skill.
+    """
+    groups = [np.asarray(g, np.float64) for g in episode_features]
+    if len(groups) < 2 or any(len(g) < 2 for g in groups):
+        return None
+    sums = [g.sum(axis=0) for g in groups]
+    hits, total = 0, 0
+    for z, g in enumerate(groups):
+        for row in g:
+            centroids = np.stack([
+                (sums[j] - row) / (len(groups[j]) - 1) if j == z else sums[j] / len(groups[j])
+                for j in range(len(groups))
+            ])  # (Z, d), this episode left out of its own skill's centroid
+            hits += int(np.argmin(np.linalg.norm(centroids - row, axis=1)) == z)
+            total += 1
+    return hits / total
+
+
+def closest_pair_separation(means: NDArray[np.floating]) -> dict[str, float | list[int]]:
+    """For the closest pair of skills, the largest difference in any feature between their
+    rollout means (Z, d), in the units the means are given in (offline stds): how far apart
+    the two most alike skills are in the feature that separates them best."""
+    z = len(means)
+    if z < 2:
+        return {"separation": 0.0, "pair": []}
+    best = min(
+        ((float(np.abs(means[i] - means[j]).max()), [i, j])
+         for i in range(z) for j in range(i + 1, z)),
+        key=lambda t: t[0],
+    )
+    return {"separation": best[0], "pair": best[1]}

@@ -51,6 +51,28 @@ def _num(value: Any, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}f}"
 
 
+def _failure_section(diagnostics: Any) -> str:
+    """Weight shares around the terminals, and the warnings (summary.json's figures)."""
+    if not isinstance(diagnostics, dict) or not diagnostics.get("uniform"):
+        return ""
+    k = diagnostics["k"]
+    kinds = (("falling_episodes", "episodes that end in a terminal"),
+             ("pre_terminal_rows", f"last {k} rows before a terminal"))
+    who = [("uniform", diagnostics["uniform"])]
+    who += [(f"expert {i}" if len(diagnostics["expert"]) > 1 else "expert", e)
+            for i, e in enumerate(diagnostics["expert"])]
+    who += [(f"skill {z}", f) for z, f in enumerate(diagnostics.get("skills") or [])]
+    rows = [[label, *(f"{100 * float(figures[key]):.1f}%" for _, figures in who)]
+            for key, label in kinds]
+    warnings = "".join(f"<li>{html.escape(str(w))}</li>" for w in diagnostics.get("warnings", []))
+    return (
+        '<section id="failure"><h2>Weight on failure</h2>'
+        + _table(["share of the weight on", *(w for w, _ in who)], rows)
+        + (f"<ul>{warnings}</ul>" if warnings else "<p>No warnings.</p>")
+        + "</section>"
+    )
+
+
 def build(run_dir: Path) -> str:
     summary = rundir.read_summary(run_dir)
     config = rundir.read_config_text(run_dir)
@@ -93,6 +115,17 @@ def build(run_dir: Path) -> str:
             f"baseline {b['algorithm']} ({b.get('run_id')}): successor-feature distance "
             f"{b['successor_feature_distance']['mean_pairwise']:.3f}"
         )
+    met = summary.get("constraints_met")
+    if met is not None:
+        facts.append(
+            "KL constraints met (unclipped KL <= 1.1 epsilon for every skill)" if met else
+            "KL constraints NOT met for skills "
+            + ", ".join(str(z) for z, ok in enumerate(summary["kl_within_eps"]) if not ok)
+        )
+    if result.get("skill_identifiability") is not None:
+        facts.append(f"skill identifiability in rollouts: {result['skill_identifiability']:.2f}"
+                     f" (chance {1 / len(result['skills']):.2f})")
+    failure_html = _failure_section(summary.get("terminal_diagnostics"))
     pictures = result.get("pictures", [])
     gifs = [p for p in pictures if p.endswith(".gif")]
     plots = [p for p in pictures if p.endswith(".png")]
@@ -117,6 +150,7 @@ evaluated over {result["episodes"]} episodes (seed {result["seed"]})</p>
 <section id="config"><h2>Config</h2><pre>{html.escape(config)}</pre></section>
 <section id="skills"><h2>Skills</h2>{_table(head, rows)}
 <ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>
+{failure_html}
 <section id="gifs"><h2>Every skill in motion</h2>{gif_html}</section>
 <section id="plots"><h2>Plots</h2>{plot_html}</section>
 </body></html>

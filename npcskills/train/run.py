@@ -369,6 +369,7 @@ def ratios_of(trainer: Any) -> rundir.Ratios:
         if trainer.absorbing
         else np.zeros(0, np.float32),
         absorbing_count=int(trainer.absorbing),
+        reward_expert=trainer.reward_expert[:, :n].numpy(),
     )
 
 
