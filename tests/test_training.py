@@ -18,6 +18,7 @@ import torch
 import yaml
 
 from npcskills.train.config import TrainConfig, config_from_dict, dump_yaml, load_config, to_dict
+from npcskills.train.run import COVERAGE_ACCURACY
 
 Run = Callable[..., tuple[int, str, str]]
 
@@ -86,7 +87,10 @@ def test_train_writes_a_complete_run_directory(run_cli: Run, tmp_path: Path, cac
     assert SUMMARY_KEYS <= set(summary) and summary["status"] == "completed"
     assert len(summary["kl_estimates"]) == 3 and len(summary["style"]) == 3
     assert set(summary["style"][0]) == {"y"}
-    assert 0 <= summary["discriminator"]["expert_vs_offline_accuracy"] <= 1
+    # the traces are covered (compare test_uncovered_traces_warn), and the discriminator
+    # separates them from the offline data better than chance
+    accuracy = summary["discriminator"]["expert_vs_offline_accuracy"]
+    assert summary["coverage_warning"] is False and 0.55 < accuracy < COVERAGE_ACCURACY
     lines = (run / "metrics.jsonl").read_text().splitlines()
     assert len(lines) == 3 and "train/kl/0" in json.loads(lines[0])
     # the resolved config loads back to the same config
@@ -110,18 +114,28 @@ def test_same_seed_same_figures_other_seed_other_figures(tmp_path: Path, cache: 
     assert figures(a)["kl_estimates"] != figures(c)["kl_estimates"]
 
 
-@pytest.mark.parametrize("algorithm", ["smodice", "bc"])
-def test_baselines(tmp_path: Path, cache: Path, algorithm: str) -> None:
+def test_baselines(tmp_path: Path, cache: Path) -> None:
+    """bc weighs the data uniformly: its ratio-weighted means are the dataset's own means
+    (computed here from the file) and its KL is KL(d_O || d_E) (docs/method.md). smodice
+    reweighs the same data towards the expert, with independent members that disagree."""
+    from npcskills.data.dataset import OfflineDataset
     from npcskills.train.run import train
 
-    config = write_config(tmp_path / "c.yaml", cache, algorithm=algorithm)
-    summary = train(config, out=tmp_path / "run", quiet=True).summary
-    weights = summary["imitation_weights"]
-    if algorithm == "bc":  # plain cloning: every sample weighs 1, no skill is favoured
-        assert weights == [0.0] * 3 and summary["ratio_l1_pairwise"] == pytest.approx(0.0, abs=1e-6)
-    else:  # independent SMODICE experts: different seeds, never copies
-        assert weights == [1.0] * 3 and summary["ratio_l1_pairwise"] > 0
-        assert len(set(summary["kl_estimates"])) == 3
+    runs = {}
+    for algorithm in ("bc", "smodice"):
+        config = write_config(tmp_path / f"{algorithm}.yaml", cache, algorithm=algorithm)
+        runs[algorithm] = train(config, out=tmp_path / algorithm, quiet=True).summary
+    bc, smodice = runs["bc"], runs["smodice"]
+    dataset = OfflineDataset.load(bc["data"]["dataset"])
+    names = list(dataset.metadata.observation_names)
+    plain = {f: float(dataset.observations[:, names.index(f)].mean()) for f in ("vx", "goal_dx")}
+    for z in range(3):
+        assert bc["expert_feature_means"][z] == pytest.approx(plain, rel=1e-4)
+        assert bc["kl_estimates"][z] == pytest.approx(bc["offline_kl_to_expert"], rel=1e-4)
+        moved = [abs(smodice["expert_feature_means"][z][f] - plain[f]) for f in plain]
+        assert max(moved) > 0.05, f"smodice member {z} weighs the data uniformly"
+    assert bc["offline_kl_to_expert"] > 0.01  # the offline data is not the expert's
+    assert smodice["ratio_l1_pairwise"] > 0.1 and len(set(smodice["kl_estimates"])) == 3
 
 
 def test_game_files_without_a_character(tmp_path: Path, cache: Path, runner_dataset: Any) -> None:
@@ -298,25 +312,79 @@ def test_ctrl_c_writes_a_checkpoint_and_says_how_to_resume(
     assert code == 2 and "already completed" in err
 
 
-def test_policies_act_like_their_weighted_data(tmp_path: Path, cache: Path) -> None:
-    """The cloned policies reproduce the offline actions where they were trained (bc)."""
-    from npcskills.train.networks import TanhGaussianPolicies
+def test_policies_follow_their_weighted_data(tmp_path: Path) -> None:
+    """Weighted behaviour cloning with weights that are not uniform: on the tabular MDP both
+    actions (-0.5, +0.5) are taken equally often in every state, so only the weights decide.
+    Skill 0 weighs the +0.5 samples 19 to 1, skill 1 the -0.5 ones; the Gaussian's mean in
+    atanh space is then the weighted mean of atanh(a), tanh of it +-0.457 (uniform: 0)."""
+    from test_dice_exact import _config, _tabular_files
+
+    from npcskills.train.data import prepare
+    from npcskills.train.trainer import SkillTrainer
+
+    dataset, traces, tab = _tabular_files(tmp_path)
+    torch.set_num_threads(1)
+    raw = _config(dataset, traces, skills=2, discriminator_steps=0, expert_value_steps=0)
+    config = config_from_dict(raw | {"policy_steps": 400})
+    trainer = SkillTrainer(config, prepare(config, []))
+    assert not trainer.run(should_stop=lambda: trainer.phase == "policy")
+    plus = trainer.unit_actions[:, 0] > 0  # [N]
+    weights = torch.stack([0.1 + 1.8 * plus.float(), 1.9 - 1.8 * plus.float()])  # mean 1
+    trainer.log_eta = weights.log()
+    assert trainer.run()
+    with torch.no_grad():
+        actions = trainer.policies.deterministic(trainer.obs)[..., 0].numpy()  # [2, N], unit
+    expected = np.tanh((0.95 - 0.05) * np.arctanh(0.5))  # tanh of the weighted atanh mean
+    np.testing.assert_allclose(actions[0], expected, atol=0.05)
+    np.testing.assert_allclose(actions[1], -expected, atol=0.05)
+
+
+def test_training_does_not_read_the_behaviour_labels(
+    tmp_path: Path, cache: Path, runner_dataset: Any
+) -> None:
+    """The per-episode behaviour labels are for analysis only (npcskills/data/dataset.py): a
+    copy of the dataset without them trains to the same summary, except for paths, run id,
+    wall time and the dataset file's hash."""
     from npcskills.train.run import train
 
-    config = write_config(tmp_path / "c.yaml", cache, algorithm="bc", policy_steps=600, hidden=[64])
-    train(config, out=tmp_path / "run", quiet=True)
-    saved = torch.load(tmp_path / "run" / "policies.pt", weights_only=True)
-    policies = TanhGaussianPolicies(3, 6, 2, [64])
-    policies.load_state_dict(saved["policies"])
-    from npcskills.data.dataset import OfflineDataset
+    meta = runner_dataset.metadata
+    labels = meta.extra["episode_behaviours"]
+    assert len(set(labels)) > 2  # there is something to leak
+    kept = {k: v for k, v in meta.extra.items() if k != "episode_behaviours"}
+    unlabelled = type(meta)(**{**meta.__dict__, "extra": kept})
+    runner_dataset.save(tmp_path / "labelled.npz")
+    type(runner_dataset)(**{**runner_dataset.__dict__, "metadata": unlabelled}).save(
+        tmp_path / "unlabelled.npz"
+    )
+    summaries = []
+    for name in ("labelled", "unlabelled"):
+        data = TINY["data"] | {"cache_dir": str(cache), "dataset": f"{name}.npz"}
+        config = write_config(tmp_path / f"{name}.yaml", cache, data=data)
+        summaries.append(train(config, out=tmp_path / name, quiet=True).summary)
+    a, b = summaries
+    assert a["data"]["dataset_sha256"] != b["data"]["dataset_sha256"]
+    other = ("dataset", "dataset_sha256")
+    assert {k: v for k, v in a["data"].items() if k not in other} == {
+        k: v for k, v in b["data"].items() if k not in other
+    }
+    assert figures(a) == figures(b)
 
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    dataset = OfflineDataset.load(summary["data"]["dataset"])
-    obs = (torch.from_numpy(dataset.observations) - saved["obs_mean"]) / saved["obs_std"]
-    with torch.no_grad():
-        actions = policies.deterministic(obs)[0].numpy()
-    labels = np.array(dataset.metadata.extra["episode_behaviours"])[dataset.episode_ids]
-    scripted = labels != "random"
-    error = np.abs(actions[scripted] - dataset.actions[scripted]).mean()
-    baseline = np.abs(dataset.actions[scripted] - dataset.actions[scripted].mean(0)).mean()
-    assert error < 0.5 * baseline
+
+@pytest.mark.slow
+def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: Path) -> None:
+    """The runner demo (demos/runner.yaml) at two budgets: after the loop every KL estimate is
+    within 1.1 epsilon, and the looser budget buys more diverse skills (pairwise ratio L1).
+    Policies are not trained (they do not enter either figure). About 5 minutes on 2 cores."""
+    from npcskills.train.run import train
+
+    summaries = {}
+    for epsilon in (0.25, 2.0):
+        summaries[epsilon] = train(
+            Path("demos/runner.yaml"),
+            (f"epsilon={epsilon}", "policy_steps=0"),
+            out=tmp_path / f"eps{epsilon}",
+            quiet=True,
+        ).summary
+    for epsilon, summary in summaries.items():
+        assert max(summary["kl_estimates"]) <= 1.1 * epsilon, (epsilon, summary["kl_estimates"])
+    assert summaries[2.0]["ratio_l1_pairwise"] > summaries[0.25]["ratio_l1_pairwise"]
