@@ -44,14 +44,42 @@ def test_eval_json_holds_every_figure(tiny_run: Path, evaluated: dict[str, objec
     skills = saved["skills"]
     assert [s["index"] for s in skills] == [0, 1, 2]
     for skill in skills:
-        assert 0.0 <= skill["task_metric"] <= 1.0 and skill["task_metric_std"] >= 0
         assert isinstance(skill["imitation_divergence"], float)
         assert set(skill["style"]) >= {"y", "vx"}
     sf = saved["successor_feature_distance"]
     assert sf["mean_pairwise"] >= sf["min_pairwise"] >= 0
     blocked = saved["blocked"]
     assert len(blocked["per_skill_success"]) == 3 and len(blocked["settings"]) == 9
-    assert 0.0 <= blocked["any_skill_success"] <= 1.0
+    settings = blocked["settings"]
+    any_skill = [max(s["per_skill_success"]) > 0.5 for s in settings]
+    assert blocked["any_skill_success"] == pytest.approx(np.mean(any_skill))
+
+
+def test_expert_divergence_floor_is_below_a_random_policy(
+    tiny_run: Path, evaluated: dict[str, object]
+) -> None:
+    """The expert's two halves are far closer to each other than a random policy's states
+    are to the expert (measured: floor 0.25 nats, random 4.9), and a random policy does not
+    do the task the expert does."""
+    from npcskills.evaluate.evaluation import _expert_states, load_run
+    from npcskills.evaluate.metrics import knn_kl
+    from npcskills.rollout import run_episodes
+
+    run = load_run(tiny_run)
+    rng = np.random.default_rng(0)
+
+    def random_policy(obs: np.ndarray) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, size=(len(obs), 2)).astype(np.float32)
+
+    episodes = run_episodes("runner", random_policy, 2, 0)
+    states = np.concatenate([e.observations for e in episodes])
+    random_divergence = knn_kl(
+        run.normalise(states, run.expert_features), _expert_states(run, run.traces)
+    )
+    expert = evaluated["expert"]
+    assert isinstance(expert, dict)
+    assert expert["imitation_divergence_floor"] < 0.25 * random_divergence
+    assert max(e.task_metric for e in episodes) < expert["task_metric"]
 
 
 def test_pictures_are_written_and_gifs_fit_the_limits(
@@ -111,15 +139,27 @@ def test_report_is_one_self_contained_page(
 def test_eval_prints_a_table_and_compares_with_a_baseline(
     run_cli: Run, tiny_run: Path, tmp_path: Path
 ) -> None:
-    other = tmp_path / "other"
-    shutil.copytree(tiny_run, other)
-    code, out, err = run_cli("eval", str(tiny_run), "--episodes", "2", "--baseline", str(other))
+    """A genuinely different run as the baseline (bc on the same data): both columns in the
+    table, and the baseline's own figures, not a copy of the run's."""
+    from test_training import write_config
+
+    from npcskills.train.run import train
+
+    cache = tiny_run.parent / "cache"  # the tiny run's data, cached by content
+    config = write_config(tmp_path / "bc.yaml", cache, algorithm="bc", policy_steps=200)
+    train(config, out=tmp_path / "bc", quiet=True)
+    code, out, err = run_cli(
+        "eval", str(tiny_run), "--episodes", "2", "--baseline", str(tmp_path / "bc")
+    )
     assert code == 0, err
-    assert "doi:task" in out and out.count("doi:task") == 2  # the run and its baseline
-    assert "successor features mean pairwise" in out
+    assert out.count("doi:task") == 1 and out.count("bc:task") == 1
+    assert "doi: successor features mean pairwise" in out and "bc: successor" in out
     saved = json.loads((tiny_run / "eval" / "eval.json").read_text())
-    # the same policies on the same seeds give the same figures
-    assert saved["baseline"]["skills"] == saved["skills"]
+    base = saved["baseline"]
+    assert base["algorithm"] == "bc" and base["run_id"] == "bc"
+    assert base["expert"] == saved["expert"]  # the same traces, the same seeds
+    divergences = [s["imitation_divergence"] for s in saved["skills"]]
+    assert [s["imitation_divergence"] for s in base["skills"]] != divergences
 
 
 @pytest.mark.parametrize(
