@@ -2,11 +2,11 @@
 
 Both variants take KL-dual value steps (Phase 1) and weighted behaviour-cloning steps on the
 runner's demo data, with |Z| skills and batch 512, at hidden widths 256 (the published
-size), 128 (the demos') and 32, one torch thread. "batched" is ``SkillTrainer``'s own step;
-"loop" keeps one single-member network and optimizer per skill and steps them one after
-another. Each figure is the median
-of ``--repeats`` timed blocks. Then, unless ``--skip-demos``, every demo config is trained
-end to end (data collection included unless cached) and its wall time reported.
+size), 128 (the demos') and 32, values and policies alike, one torch thread. "batched" is
+``SkillTrainer``'s own step; "loop" keeps one single-member network and optimizer per skill
+and steps them one after another. Each figure is the median of ``--repeats`` timed blocks.
+Then, unless ``--skip-demos``, every demo config is trained end to end (data collection
+included unless cached) and its wall time reported.
 
     python benchmarks/train_throughput.py [--skills 5] [--steps 100] [--skip-demos]
 """
@@ -47,9 +47,12 @@ def _time(fn: object, steps: int, repeats: int) -> float:
 
 
 def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, object]:
+    width = f"[{hidden}, {hidden}]"  # both variants: the same value and policy networks
     config = load_config(
-        DEMOS / "runner.yaml", [f"skills={skills}", f"hidden=[{hidden}, {hidden}]"]
+        DEMOS / "runner.yaml",
+        [f"skills={skills}", f"hidden={width}", f"policy_hidden={width}"],
     )
+    assert config.policy_hidden is not None
     torch.set_num_threads(1)
     data = prepare(config, [])
     trainer = SkillTrainer(config, data)
@@ -63,7 +66,7 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
         trainer._policy_step()
 
     loop_values = [EnsembleMLP(1, d, config.hidden, 1) for _ in range(skills)]
-    loop_policies = [TanhGaussianPolicies(1, d, a, config.hidden) for _ in range(skills)]
+    loop_policies = [TanhGaussianPolicies(1, d, a, config.policy_hidden) for _ in range(skills)]
     value_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_values]
     policy_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_policies]
 
@@ -99,6 +102,7 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
     result: dict[str, object] = {
         "skills": skills,
         "hidden": config.hidden,
+        "policy_hidden": config.policy_hidden,
         "batch": config.batch_size,
     }
     for name, batched, loop in (
