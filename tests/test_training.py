@@ -385,6 +385,10 @@ def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: 
             out=tmp_path / f"eps{epsilon}",
             quiet=True,
         ).summary
+    seen = {
+        eps: (s["kl_estimates"], s["ratio_l1_pairwise"], s["effective_sample_size"])
+        for eps, s in summaries.items()
+    }  # every figure in the message, so that one slow run shows all of them
     for epsilon, summary in summaries.items():
-        assert max(summary["kl_estimates"]) <= 1.1 * epsilon, (epsilon, summary["kl_estimates"])
-    assert summaries[2.0]["ratio_l1_pairwise"] > summaries[0.25]["ratio_l1_pairwise"]
+        assert max(summary["kl_estimates"]) <= 1.1 * epsilon, seen
+    assert summaries[2.0]["ratio_l1_pairwise"] > summaries[0.25]["ratio_l1_pairwise"], seen
