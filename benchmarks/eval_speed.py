@@ -48,9 +48,9 @@ def tiny_runner_run(root: Path) -> Path:
 
 def runner_eval(run_dir: Path, repeats: int) -> dict[str, object]:
     from npcskills.evaluate.command import run_eval
-    from npcskills.evaluate.evaluation import evaluate, load_run
+    from npcskills.evaluate.evaluation import evaluate, load_for_eval
 
-    run = load_run(run_dir)
+    run = load_for_eval(run_dir)
     figures = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -61,11 +61,11 @@ def test_expert_divergence_floor_is_below_a_random_policy(
     """The expert's two halves are far closer to each other than a random policy's states
     are to the expert (measured: floor 0.25 nats, random 4.9), and a random policy does not
     do the task the expert does."""
-    from npcskills.evaluate.evaluation import _expert_states, load_run
+    from npcskills.evaluate.evaluation import _expert_states, load_for_eval
     from npcskills.evaluate.metrics import knn_kl
     from npcskills.rollout import run_episodes
 
-    run = load_run(tiny_run)
+    run = load_for_eval(tiny_run)
     rng = np.random.default_rng(0)
 
     def random_policy(obs: np.ndarray) -> np.ndarray:
