@@ -120,3 +120,32 @@ def test_a_skill_above_epsilon_is_named_in_one_warning_line(
     (line,) = [line for line in err.splitlines() if line.startswith("warning: constraints")]
     for z, ok in enumerate(summary["kl_within_eps"]):
         assert (f"{z} ({summary['kl_estimates'][z]:.3f})" in line) is (not ok)
+
+
+def test_pid_multiplier_terms() -> None:
+    """kp = kd = 0 is the plain gradient step; kp adds the relative excess at once; kd adds
+    only rises of it."""
+    from npcskills.train.config import config_from_dict
+    from npcskills.train.trainer import MU_LIMIT, SkillTrainer
+
+    def stepped(kp: float, kd: float, phis: list[list[float]]) -> torch.Tensor:
+        trainer = SkillTrainer.__new__(SkillTrainer)  # the multiplier step needs no data
+        trainer.config = config_from_dict(
+            {"character": "runner", "epsilon": 0.5, "lr_mu": 10.0, "mu_kp": kp, "mu_kd": kd}
+        )
+        trainer.mu = torch.zeros(2)
+        trainer.mu_integral = torch.zeros(2)
+        trainer.last_error = None
+        for phi in phis:
+            trainer._multiplier_step(torch.tensor(phi))
+        return trainer.mu
+
+    phi = [[1.0, 0.25]]
+    plain = dice.multiplier_step(torch.zeros(2), torch.tensor(phi[0]), 0.5, 10.0)
+    assert torch.equal(stepped(0.0, 0.0, phi), plain.clamp(-MU_LIMIT, MU_LIMIT))
+    error = (torch.tensor(phi[0]) - 0.5) / 0.5  # [+1, -0.5]
+    assert torch.allclose(stepped(1.5, 0.0, phi), plain + 1.5 * error)
+    rising, falling = [[0.6, 0.6], [1.0, 0.6]], [[1.0, 0.6], [0.6, 0.6]]
+    with_d = stepped(0.0, 2.0, rising) - stepped(0.0, 0.0, rising)
+    assert with_d[0] == pytest.approx(2.0 * 0.8) and with_d[1] == pytest.approx(0.0)
+    assert torch.equal(stepped(0.0, 2.0, falling), stepped(0.0, 0.0, falling))  # rises only

@@ -374,14 +374,19 @@ def test_training_does_not_read_the_behaviour_labels(
 def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: Path) -> None:
     """The runner demo (demos/runner.yaml) at two budgets: after the loop every KL estimate is
     within 1.1 epsilon, and the looser budget buys more diverse skills (pairwise ratio L1).
-    Policies are not trained (they do not enter either figure). About 5 minutes on 2 cores."""
+    Policies are not trained (they do not enter either figure). About 10 minutes on 2 cores.
+
+    A budget as tight as 0.25 needs the PID terms and more iterations than the demo's 12
+    (measured: the plain step ended at KL 0.44-0.78 after 12 iterations; mu_kp = mu_kd = 0.5
+    with 30 iterations at 0.24-0.26; docs/method.md, "Constraints")."""
     from npcskills.train.run import train
 
     summaries = {}
     for epsilon in (0.25, 2.0):
         summaries[epsilon] = train(
             Path("demos/runner.yaml"),
-            (f"epsilon={epsilon}", "policy_steps=0"),
+            (f"epsilon={epsilon}", "policy_steps=0", "mu_kp=0.5", "mu_kd=0.5",
+             "outer_iterations=30"),
             out=tmp_path / f"eps{epsilon}",
             quiet=True,
         ).summary

@@ -97,6 +97,14 @@ class TrainConfig:
     """Weighted behaviour-cloning steps of the skill policies."""
     lr_mu: float = 10.0
     """Learning rate of the Lagrange multipliers mu_z."""
+    mu_kp: float = 0.0
+    """Proportional gain of the multipliers (a PID Lagrangian, Stooke et al. 2020): the
+    imitation logit is mu_z + mu_kp (phi_z - epsilon) / epsilon, so a skill past its budget
+    gets more weight at once, not only after its integral has climbed back (0, the default:
+    the plain gradient step; docs/method.md says what was measured)."""
+    mu_kd: float = 0.0
+    """Derivative gain: mu_kd times the rise of (phi_z - epsilon) / epsilon since the last
+    iteration (rises only), damping an overshoot before it happens (0: off)."""
     mu_init: float = 0.0
     """Initial mu_z (sigma(0) = 0.5 weight on imitation)."""
     imitation_weight: float | None = None
@@ -277,6 +285,8 @@ def validate(config: TrainConfig) -> None:
         need(getattr(config, key) >= 0, key, "must be >= 0")
     for key in ("lr", "lr_mu"):
         need(getattr(config, key) > 0, key, "must be > 0")
+    for key in ("mu_kp", "mu_kd"):
+        need(0 <= getattr(config, key) <= 100, key, "must be in [0, 100]")
     need(config.gradient_penalty >= 0, "gradient_penalty", "must be >= 0")
     need(config.disdain_beta >= 0, "disdain_beta", "must be >= 0")
     need(

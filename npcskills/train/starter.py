@@ -61,6 +61,8 @@ BOUNDS: dict[str, str] = {
     "skill_steps": _STEPS,
     "policy_steps": _STEPS,
     "lr_mu": "> 0",
+    "mu_kp": "in [0, 100]",
+    "mu_kd": "in [0, 100]",
     "mu_init": "any number",
     "imitation_weight": "in (0, 1], or null",
     "disdain_heads": ">= 1",

@@ -32,6 +32,7 @@ LOSS_LIMIT = 1e8
 HOLDOUT_SHARE = 0.1
 """Share of the offline episodes the skill discriminator never trains on; ``skill_accuracy``
 is scored on them (scored on its own training rows it flatters the discriminator)."""
+EPSILON_FLOOR = 0.05  # the PID terms' scale for epsilon near 0 (nats)
 MU_LIMIT = 5.0  # |mu_z| bound: sigma(mu) in [0.0067, 0.9933], so R_z / sigma(mu) stays finite
 
 
@@ -92,7 +93,9 @@ class SkillTrainer:
             name: torch.optim.Adam(module.parameters(), lr=config.lr)
             for name, module in self.modules.items()
         }
-        self.mu = torch.full((z,), float(config.mu_init))  # [Z]
+        self.mu = torch.full((z,), float(config.mu_init))  # [Z], the logit of w in use
+        self.mu_integral = self.mu.clone()  # [Z], the gradient-step (integral) part of mu
+        self.last_error: Tensor | None = None  # [Z], (phi - eps) / eps of the last iteration
         r = self.rows
         self.reward_expert = torch.zeros(self.members, r)  # [M, R], R_E(s) = D(Pi_E(s))
         self.log_eta_expert = torch.zeros(self.members, r)  # [M, R]
@@ -480,11 +483,26 @@ class SkillTrainer:
         # recorded before the multiplier step: the weights beside phi are those behind it
         self.history.append(self.iteration_metrics(phi))
         if self.config.imitation_weight is None:
-            mu = dice.multiplier_step(self.mu, phi, self.config.epsilon, self.config.lr_mu)
-            self.mu = mu.clamp(-MU_LIMIT, MU_LIMIT)
+            self._multiplier_step(phi)
         self.iteration += 1
         self.step = 0
         self._reward = None
+
+    def _multiplier_step(self, phi: Tensor) -> None:
+        """The PID Lagrangian (Stooke, Achiam and Abbeel, ICML 2020) in logit space: the
+        integral is the gradient step of docs/method.md, the proportional and derivative
+        terms act on the relative excess (phi - eps) / eps. With the plain step alone the
+        integral winds down while the skills are still alike (phi << eps) and then climbs
+        back too slowly once they separate: on the runner at eps 0.25 the weights fell to
+        0.06 and the KL ended at 0.44-0.78 after 12 iterations (docs/method.md)."""
+        c = self.config
+        integral = dice.multiplier_step(self.mu_integral, phi, c.epsilon, c.lr_mu)
+        self.mu_integral = integral.clamp(-MU_LIMIT, MU_LIMIT)
+        error = (phi - c.epsilon) / max(c.epsilon, EPSILON_FLOOR)  # [Z]
+        rise = (error - self.last_error).clamp_min(0) if self.last_error is not None else 0.0
+        self.last_error = error
+        mu = self.mu_integral + c.mu_kp * error + c.mu_kd * rise
+        self.mu = mu.clamp(-MU_LIMIT, MU_LIMIT)
 
     def iteration_metrics(self, phi: Tensor) -> dict[str, float]:
         metrics: dict[str, float] = {"iteration": float(self.iteration)}
@@ -540,6 +558,8 @@ class SkillTrainer:
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "generator": self.generator.get_state(),
             "mu": self.mu,
+            "mu_integral": self.mu_integral,
+            "last_error": self.last_error,
             "reward_expert": self.reward_expert,
             "log_eta_expert": self.log_eta_expert,
             "log_eta": self.log_eta,
@@ -560,6 +580,8 @@ class SkillTrainer:
             o.load_state_dict(state["optimizers"][k])
         self.generator.set_state(state["generator"])
         self.mu = state["mu"]
+        self.mu_integral = state["mu_integral"]
+        self.last_error = state["last_error"]
         self.reward_expert = state["reward_expert"]
         self.log_eta_expert = state["log_eta_expert"]
         self.log_eta = state["log_eta"]
