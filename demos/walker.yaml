@@ -10,8 +10,15 @@ data:
   expert_episodes: 10
   seed: 0
   expert_seed: 1
-# Imitation sees the forward and vertical velocity; the skills may differ in how high
-# the torso rides and how it pitches.
+# Imitation sees the forward and vertical velocity (the expert's pace); the skills may
+# differ in how high the torso rides and how it pitches. Falls need no expert feature of
+# their own: a fall is a terminal, which leads into the absorbing state the expert never
+# reaches, so the ratios move weight away from falling episodes (measured on this config,
+# seed 0: the expert ratios put 2.9% of their weight on falling episodes, 3.4% of the rows;
+# before the absorbing state, 20.2%). Taking torso_height and torso_pitch into the expert
+# features instead (tried before the absorbing state existed) also stopped the falls, but
+# one skill barely moved (task 0.13 against the expert's 0.89) and another ended at 1.2
+# epsilon with an effective sample size of 155 (docs/method.md, "Terminals").
 expert_features: [torso_vx, torso_vy]
 diversity_features: [torso_height, torso_pitch]
 hidden: [128, 128]

@@ -270,9 +270,10 @@ def build_summary(
     with torch.no_grad():
         phi = trainer.kl_estimates()  # unclipped: the constraint as it stands
         used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on, [Z, R]
+        n_rows = trainer.n
         eta = used[:, : trainer.n].exp().numpy()  # [Z, N], the offline rows
         eta = eta / eta.mean(axis=1, keepdims=True)  # weighted means over the offline rows
-        ess = dice.effective_sample_size(used, trainer.log_count)
+        ess = dice.effective_sample_size(used[:, :n_rows])  # of the rows BC trains on
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
     styles, expert_means = [], []

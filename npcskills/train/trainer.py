@@ -508,7 +508,7 @@ class SkillTrainer:
         metrics: dict[str, float] = {"iteration": float(self.iteration)}
         weights = self.ratio_weights
         used = self.weight_log_ratios(self.log_eta)
-        ess = dice.effective_sample_size(used, self.log_count)
+        ess = dice.effective_sample_size(used[:, : self.n])  # of the rows BC trains on
         for z in range(self.config.skills):
             metrics[f"train/kl/{z}"] = float(phi[z])
             metrics[f"train/imitation_weight/{z}"] = float(weights[z])
