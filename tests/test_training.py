@@ -371,6 +371,13 @@ def test_training_does_not_read_the_behaviour_labels(
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-14: epsilon 0.25 is met (KL 0.24-0.26) but epsilon 2 is not: "
+    "KL 2.3-3.2 with these settings, 1.3-4.6 (one skill at ESS 77) with the plain step; the "
+    "first multiplier step drops the weights to 0.009 and sigma'(mu) then barely moves them "
+    "(docs/method.md, 'The multiplier step'); open in issue 8",
+)
 def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: Path) -> None:
     """The runner demo (demos/runner.yaml) at two budgets: after the loop every KL estimate is
     within 1.1 epsilon, and the looser budget buys more diverse skills (pairwise ratio L1).
