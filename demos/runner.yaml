@@ -1,5 +1,5 @@
 # The quickstart: collect the runner's data, then learn 5 skills that each run to the goal
-# like the expert but by their own route (about 2.5 minutes on 2 cores).
+# like the expert but by their own route (about 3.5 minutes on 2 cores).
 algorithm: doi
 skills: 5
 epsilon: 1.0

@@ -104,7 +104,7 @@ _DEMO_DATA: dict[str, Any] = {"behaviour": "mixed", "seed": 0, "expert_seed": 1}
 STARTERS: dict[str, Starter] = {
     "runner": Starter(
         "5 runner skills that each reach the goal like the expert, each by its own route "
-        "(demos/runner.yaml; about 2.5 minutes on 2 cores).",
+        "(demos/runner.yaml; about 3.5 minutes on 2 cores).",
         {
             "character": "runner",
             "data": {**_DEMO_DATA, "episodes": 200, "expert_episodes": 20},
