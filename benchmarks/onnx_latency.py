@@ -69,8 +69,8 @@ def bare_mlp(run: TrainedRun, skill: int = 0) -> bytes:
     nodes[-1].output[0] = "action"
     graph = helper.make_graph(
         nodes, "bare_mlp",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", run.obs_dim])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", run.act_dim])],
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", run.saved.obs_dim])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", run.saved.act_dim])],
         inits,
     )
     opsets = [helper.make_opsetid("", FLAVORS["native"].default_opset)]
@@ -118,7 +118,8 @@ def measure(run: TrainedRun, blocks: int) -> dict[str, object]:
     rng = np.random.default_rng(0)
     results: dict[str, object] = {}
     for batch in (1, 1024):
-        obs = (run.obs_mean + run.obs_std * rng.standard_normal((batch, run.obs_dim))).astype(
+        saved = run.saved
+        obs = (saved.obs_mean + saved.obs_std * rng.standard_normal((batch, saved.obs_dim))).astype(
             np.float32
         )
         t = per_call_seconds({
@@ -134,8 +135,11 @@ def measure(run: TrainedRun, blocks: int) -> dict[str, object]:
             "met": ratio <= 1.1,
         }
     npcs = 1000
-    obs = (run.obs_mean + run.obs_std * rng.standard_normal((npcs, run.obs_dim))).astype(np.float32)
-    skills = (np.arange(npcs) % run.skills).astype(np.int64)
+    saved = run.saved
+    obs = (saved.obs_mean + saved.obs_std * rng.standard_normal((npcs, saved.obs_dim))).astype(
+        np.float32
+    )
+    skills = (np.arange(npcs) % run.saved.skills).astype(np.int64)
     t = per_call_seconds({
         "asset": lambda: asset.run(["action"], {"obs": obs}),
         "bundle": lambda: bundle.run(["action"], {"obs": obs, "skill": skills}),
@@ -166,9 +170,9 @@ def main() -> None:
     print(json.dumps({
         "benchmark": "onnx_latency",
         "run": str(args.run) if args.run else "tiny on-the-fly (demos/runner.yaml layer sizes)",
-        "env": run.env,
-        "layer_sizes": [run.obs_dim, *run.hidden, run.act_dim],
-        "skills": run.skills,
+        "env": run.saved.env,
+        "layer_sizes": [run.saved.obs_dim, *run.saved.hidden, run.saved.act_dim],
+        "skills": run.saved.skills,
         "onnxruntime": ort.__version__,
         "threads": 1,
         "compared_against": "bare MLP (MatMul/Add/Relu of skill 0, same sizes), same session "

@@ -104,8 +104,8 @@ def _normalise(g: _Graph, run: TrainedRun, obs: str) -> str:
     """(obs - obs_mean) / obs_std, (B, D): Sub and Div round exactly as torch's do, so the
     layers see bit-identical inputs (folding 1/obs_std into the first layer's weights, one
     node fewer, moved the actions by up to 5e-5 on extreme inputs; docs/asset-format.md)."""
-    x = g.op("Sub", [obs, g.const("obs_mean", run.obs_mean)], "obs_centred")
-    return g.op("Div", [x, g.const("obs_std", run.obs_std)], "obs_normalised")
+    x = g.op("Sub", [obs, g.const("obs_mean", run.saved.obs_mean)], "obs_centred")
+    return g.op("Div", [x, g.const("obs_std", run.saved.obs_std)], "obs_normalised")
 
 
 def _skill_mean(g: _Graph, run: TrainedRun, skill: int, x: str, prefix: str = "") -> str:
@@ -126,7 +126,7 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
     (Equal/NonZero/Gather), each skill runs on its rows, and ScatterND puts the results
     back in row order. One MLP's work in all, whatever the number of skills."""
     rows, means = [], []
-    for z in range(run.skills):
+    for z in range(run.saved.skills):
         p = f"skill{z}_"
         mask = g.op("Equal", [SKILL_INPUT, g.const(f"{p}index", np.array([z]))], f"{p}mask")
         where = g.op("NonZero", [mask], f"{p}where")  # (1, n_z)
@@ -141,7 +141,8 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
     # NaN actions rather than a plausible wrong one
     rows_b = g.op("Gather", [g.op("Shape", [x], "obs_shape"), g.const("first", np.array([0]))],
                   "batch_size")  # (1,)
-    shape = g.op("Concat", [rows_b, g.const("act_dim", np.array([run.act_dim]))], "mean_shape",
+    act_dim = g.const("act_dim", np.array([run.saved.act_dim]))
+    shape = g.op("Concat", [rows_b, act_dim], "mean_shape",
                  axis=0)  # (2,): [B, A]
     nan = numpy_helper.from_array(np.array([np.nan], dtype=np.float32), "nan")
     base = g.op("ConstantOfShape", [shape], "mean_nan", value=nan)  # (B, A)
@@ -151,7 +152,7 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
 def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
     """The ONNX model of skill ``skill`` (None: the bundle) in ``flavor``'s contract."""
     contract = flavor_record(flavor)
-    batch, dim, act = contract.batch_axis, run.obs_dim, run.act_dim
+    batch, dim, act = contract.batch_axis, run.saved.obs_dim, run.saved.act_dim
     g = _Graph()
     normalised = _normalise(g, run, contract.obs_input)  # (B, D)
     if skill is None:
@@ -196,15 +197,15 @@ def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> 
 def _action(g: _Graph, run: TrainedRun, contract: Flavor, mean: str) -> str:
     """The deterministic action from the pre-tanh mean, named ``contract.action_output``."""
     if contract.action_space == "unit" or (
-        np.all(run.action_low == -1.0) and np.all(run.action_high == 1.0)
+        np.all(run.saved.action_low == -1.0) and np.all(run.saved.action_high == 1.0)
     ):
         return g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
     unit = g.op("Tanh", [mean], "action_unit")
     # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm in
     # onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at batch 1024
     # (docs/asset-format.md); the off-diagonal zeros add exact zeros
-    half = np.diag((run.action_high - run.action_low) / 2)  # (A, A)
-    mid = (run.action_high + run.action_low) / 2  # (A,)
+    half = np.diag((run.saved.action_high - run.saved.action_low) / 2)  # (A, A)
+    mid = (run.saved.action_high + run.saved.action_low) / 2  # (A,)
     scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")
     return g.op("Add", [scaled, g.const("action_mid", mid)], contract.action_output)
 
@@ -234,12 +235,13 @@ def _outputs(
 
 def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> str:
     c = flavor_record(flavor)
-    which = f"skill {skill} of {run.skills}" if skill is not None else f"all {run.skills} skills"
+    count = run.saved.skills
+    which = f"skill {skill} of {count}" if skill is not None else f"all {count} skills"
     extra = f" + {SKILL_INPUT} int64 [{c.batch_axis}]" if skill is None else ""
     return (
         f"npcskills {which} for {run.env_id or 'a game (no npcskills character)'}, run "
-        f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {run.obs_dim}]{extra} -> "
-        f"{c.action_output} float32 [{c.batch_axis}, {run.act_dim}] in {units}: the "
+        f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {run.saved.obs_dim}]{extra} -> "
+        f"{c.action_output} float32 [{c.batch_axis}, {run.saved.act_dim}] in {units}: the "
         "deterministic action, observation normalisation and action scaling inside the graph. "
         f"Flavor {flavor}. Metadata keys: see docs/asset-format.md."
     )
@@ -253,34 +255,34 @@ def _f32(value: float) -> float:
 def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]:
     version = re.search(r"-v(\d+)$", run.env_id or "")
     kl: float | list[float] = (
-        run.kl_estimates[skill] if skill is not None else list(run.kl_estimates)
+        run.saved.kl_estimates[skill] if skill is not None else list(run.saved.kl_estimates)
     )
     meta = {
         "npcskills.format_version": FORMAT_VERSION,
         "npcskills.version": npcskills.__version__,
         "model.flavor": flavor,
-        "env.name": run.env or "",
+        "env.name": run.saved.env or "",
         "env.id": run.env_id or "",
         "env.version": version.group(1) if version else "",
-        "obs.names": json.dumps(list(run.observation_names)),
-        "obs.dim": str(run.obs_dim),
-        "obs.mean": json.dumps([_f32(v) for v in run.obs_mean]),
-        "obs.std": json.dumps([_f32(v) for v in run.obs_std]),
-        "action.names": json.dumps(list(run.action_names)),
-        "action.dim": str(run.act_dim),
-        "action.low": json.dumps([_f32(v) for v in run.action_low]),
-        "action.high": json.dumps([_f32(v) for v in run.action_high]),
+        "obs.names": json.dumps(list(run.saved.observation_names)),
+        "obs.dim": str(run.saved.obs_dim),
+        "obs.mean": json.dumps([_f32(v) for v in run.saved.obs_mean]),
+        "obs.std": json.dumps([_f32(v) for v in run.saved.obs_std]),
+        "action.names": json.dumps(list(run.saved.action_names)),
+        "action.dim": str(run.saved.act_dim),
+        "action.low": json.dumps([_f32(v) for v in run.saved.action_low]),
+        "action.high": json.dumps([_f32(v) for v in run.saved.action_high]),
         "action.space": flavor_record(flavor).action_space,
-        "control.dt": repr(run.control_dt),
+        "control.dt": repr(run.saved.control_dt),
         "skill.index": str(skill) if skill is not None else BUNDLE_INDEX,
-        "skill.count": str(run.skills),
+        "skill.count": str(run.saved.skills),
         "skill.name": f"skill_{skill}" if skill is not None else "bundle",
-        "train.algorithm": run.algorithm,
-        "train.epsilon": repr(run.epsilon),
+        "train.algorithm": run.saved.algorithm,
+        "train.epsilon": repr(run.saved.epsilon),
         "train.kl_estimate": json.dumps(kl),
         "train.run_id": run.run_id,
         "train.config_sha256": run.config_sha256,
-        "data.sha256": run.data_sha256,
+        "data.sha256": run.saved.data_sha256,
     }
     assert tuple(meta) == METADATA_KEYS, "the runtime's key list and the exporter's differ"
     return meta
@@ -292,15 +294,17 @@ def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.flo
     import torch
 
     with torch.no_grad():
-        x = (torch.from_numpy(obs) - torch.tensor(run.obs_mean)) / torch.tensor(run.obs_std)
+        saved = run.saved
+        x = (torch.from_numpy(obs) - torch.tensor(saved.obs_mean)) / torch.tensor(saved.obs_std)
         unit: NDArray[np.float32] = run.network.deterministic(x).numpy()
     return unit
 
 
 def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
     """The offline rows saved at training time and extreme inputs, each (N, D)."""
-    rows, lo, hi = run.parity_observations, run.data_low, run.data_high  # (P, D), (D,), (D,)
-    mean, std, dim = run.obs_mean, run.obs_std, run.obs_dim
+    saved = run.saved
+    rows, lo, hi = saved.parity_observations, saved.data_low, saved.data_high  # (P,D), (D,), (D,)
+    mean, std, dim = run.saved.obs_mean, run.saved.obs_std, run.saved.obs_dim
     rng = np.random.default_rng(0)
     extremes: list[NDArray[Any]] = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
                                     (mean - 10 * std)[None], (mean + 10 * std)[None]]
@@ -321,7 +325,7 @@ def parity_tolerance(run: TrainedRun, flavor: str) -> float:
     1e-8 of the half range, so bounds wider than [-1, 1] widen it in proportion."""
     if flavor_record(flavor).action_space == "unit":
         return PARITY_TOLERANCE
-    half = float(np.max((run.action_high - run.action_low) / 2))
+    half = float(np.max((run.saved.action_high - run.saved.action_low) / 2))
     return PARITY_TOLERANCE * max(1.0, half)
 
 
@@ -336,15 +340,15 @@ def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
                                    providers=["CPUExecutionProvider"])
     worst, worst_at = 0.0, ""
     for kind, obs in observations.items():
-        skills = np.arange(run.skills)
+        skills = np.arange(run.saved.skills)
         if built.skill is None:  # every row under every skill
-            feed_obs, rows_skill = np.tile(obs, (run.skills, 1)), np.repeat(skills, len(obs))
+            feed_obs, rows_skill = np.tile(obs, (run.saved.skills, 1)), np.repeat(skills, len(obs))
         else:
             feed_obs, rows_skill = obs, np.full(len(obs), built.skill)
         unit = torch_reference(run, feed_obs)  # (Z, N, A)
         expected = unit[rows_skill, np.arange(len(feed_obs))]  # (N, A)
         if contract.action_space == "character":
-            low, high = run.action_low, run.action_high
+            low, high = run.saved.action_low, run.saved.action_high
             expected = low + (expected + 1.0) / 2.0 * (high - low)
         feeds: dict[str, NDArray[Any]] = {contract.obs_input: feed_obs}
         if built.skill is None:
@@ -394,7 +398,7 @@ def export(
         out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: is a file, expected a folder")
-    models = [build_model(run, z, flavor, opset) for z in range(run.skills)]
+    models = [build_model(run, z, flavor, opset) for z in range(run.saved.skills)]
     if bundle:
         models.append(build_model(run, None, flavor, opset))
     observations = parity_observations(run)
@@ -417,9 +421,9 @@ def export(
         "flavor": flavor,
         "opset": opset,
         "run_id": run.run_id,
-        "env": run.env,
+        "env": run.saved.env,
         "env_id": run.env_id,
-        "skills": run.skills,
+        "skills": run.saved.skills,
         "parity": {
             "tolerance_per_unit_half_range": PARITY_TOLERANCE,
             "observations": {k: len(v) for k, v in observations.items()},

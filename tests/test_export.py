@@ -238,7 +238,8 @@ def test_bad_export_options_are_one_line_errors(
 def test_a_game_data_run_has_an_empty_env(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model
 
-    run = dataclasses.replace(TrainedRun.from_run_dir(run_dir), env=None, env_id=None)
+    run = TrainedRun.from_run_dir(run_dir)
+    run = dataclasses.replace(run, saved=dataclasses.replace(run.saved, env=None), env_id=None)
     meta = build_model(run, 0, "native", 13).metadata
     assert (meta["env.name"], meta["env.id"], meta["env.version"]) == ("", "", "")
 
@@ -256,9 +257,10 @@ def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
 def test_bounds_other_than_unit_are_scaled_inside_the_graph(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model, check_parity, parity_observations
 
-    run = dataclasses.replace(TrainedRun.from_run_dir(run_dir),
-                              action_low=np.array([-2.0, 0.0], np.float32),
-                              action_high=np.array([3.0, 10.0], np.float32))
+    run = TrainedRun.from_run_dir(run_dir)
+    run = dataclasses.replace(run, saved=dataclasses.replace(
+        run.saved, action_low=np.array([-2.0, 0.0], np.float32),
+        action_high=np.array([3.0, 10.0], np.float32)))
     built = build_model(run, 1, "native", 13)
     weights = {t.name for t in onnx.load_from_string(built.data).graph.initializer}
     assert "action_half_range" in weights

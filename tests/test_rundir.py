@@ -85,12 +85,15 @@ def test_only_rundir_opens_the_run_files_in_export_eval_and_report(
     assert {module for _, module in seen} == {"npcskills.rundir"}, seen
 
 
-def test_no_algorithm_md_in_the_project() -> None:
+def test_no_working_note_in_the_project() -> None:
+    """The algorithm note beside the project is not part of it: no copy of it, and no file
+    citing it (docs/method.md is the project's account). Its name is assembled here so that
+    this test does not cite it either."""
+    note = "ALGORITHM" + ".md"
     tracked = [p for p in REPO.rglob("*") if ".venv" not in p.parts and ".git" not in p.parts
                and p.is_file() and p.suffix in (".py", ".md", ".yaml", ".toml", "")]
-    assert not [p for p in tracked if p.name == "ALGORITHM.md"]
-    citing = [str(p.relative_to(REPO)) for p in tracked
-              if p.name != Path(__file__).name and "ALGORITHM.md" in p.read_text(errors="ignore")]
+    assert not [p for p in tracked if p.name == note]
+    citing = [str(p.relative_to(REPO)) for p in tracked if note in p.read_text(errors="ignore")]
     assert citing == []
 
 

@@ -272,8 +272,13 @@ class SkillTrainer:
         if b >= total:
             rows = torch.arange(self.rows).expand(members, self.rows)
             return rows, None if self.log_count is None else self.log_count[rows]
-        draw = torch.randint(total, (members, b), generator=self.generator)
-        return draw.clamp(max=self.rows - 1), None
+        return self._draw_virtual(members, b), None
+
+    def _draw_virtual(self, members: int, b: int) -> Tensor:
+        """[members, b] rows drawn uniformly over the N + A rows the data stands for: a draw
+        past the offline rows is the absorbing row (the last)."""
+        draw = torch.randint(self.n + self.absorbing, (members, b), generator=self.generator)
+        return draw.clamp(max=self.rows - 1)
 
     # -- Phase 0: the expert ratios ----------------------------------------------------------
     def _disc_logits(self, x: Tensor) -> Tensor:
@@ -283,8 +288,7 @@ class SkillTrainer:
     def _discriminator_step(self) -> float:
         b, m = self.config.batch_size, self.members
         expert = self.expert[torch.randint(len(self.expert), (m, b), generator=self.generator)]
-        offline_rows = torch.randint(self.n + self.absorbing, (m, b), generator=self.generator)
-        offline = self.disc_in[offline_rows.clamp(max=self.rows - 1)]  # [M, B, E]
+        offline = self.disc_in[self._draw_virtual(m, b)]  # [M, B, E]
         bce = (
             F.softplus(-self._disc_logits(expert)).mean(dim=1)
             + F.softplus(self._disc_logits(offline)).mean(dim=1)
@@ -539,7 +543,7 @@ class SkillTrainer:
     def _policy_step(self) -> float:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
-        weights = torch.gather(self.weight_log_ratios(self.log_eta), 1, idx).exp()  # [Z, B]
+        weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
         log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
