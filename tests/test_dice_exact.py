@@ -157,32 +157,35 @@ def _config(dataset: Path, traces: Path, **overrides: object) -> dict[str, objec
     } | overrides
 
 
-def _scipy_ratios(reward: np.ndarray, tab: dict[str, np.ndarray]) -> np.ndarray:
+def _scipy_ratios(
+    reward: np.ndarray, tab: dict[str, np.ndarray], gamma: float = GAMMA
+) -> np.ndarray:
     """The exact minimiser of the KL dual over tabular V, solved independently: a terminal
     transition does not bootstrap (e = R - V(s) there)."""
     s, s2, ep = tab["s"], tab["s2"], tab["ep"]
+    states = int(max(s.max(), s2.max())) + 1
     not_done = 1.0 - tab["terminals"]
     starts = np.concatenate([[0], np.flatnonzero(np.diff(ep)) + 1])
     s0 = s[starts]
     n = len(s)
 
     def objective(v: np.ndarray) -> tuple[float, np.ndarray]:
-        e = reward + GAMMA * not_done * v[s2] - v[s]
+        e = reward + gamma * not_done * v[s2] - v[s]
         lse = logsumexp(e)
         w = np.exp(e - lse)  # softmax over the dataset
-        grad = (1 - GAMMA) * np.bincount(s0, minlength=len(v)) / len(s0)
-        grad += GAMMA * np.bincount(s2, weights=w * not_done, minlength=len(v))
+        grad = (1 - gamma) * np.bincount(s0, minlength=len(v)) / len(s0)
+        grad += gamma * np.bincount(s2, weights=w * not_done, minlength=len(v))
         grad -= np.bincount(s, weights=w, minlength=len(v))
-        return (1 - GAMMA) * v[s0].mean() + lse - np.log(n), grad
+        return (1 - gamma) * v[s0].mean() + lse - np.log(n), grad
 
     result = minimize(
         objective,
-        np.zeros(6),
+        np.zeros(states),
         jac=True,
         method="L-BFGS-B",
         options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000},
     )
-    e = reward + GAMMA * not_done * result.x[s2] - result.x[s]
+    e = reward + gamma * not_done * result.x[s2] - result.x[s]
     return np.exp(e - logsumexp(e) + np.log(n))
 
 
@@ -413,3 +416,105 @@ def test_smodice_members_have_their_own_state_discriminator(
     assert trainer.reward_expert.shape == (2, trainer.n)
     gap = float((trainer.reward_expert[0] - trainer.reward_expert[1]).abs().max())
     assert gap > 1e-3, f"the members' R_E differ by at most {gap:g}"
+
+
+def _random_mdp_files(
+    tmp_path: Path, states: int, seed: int, actions: int = 3, rows: int = 20_000
+) -> tuple[Path, Path, dict[str, np.ndarray]]:
+    """A random MDP with one-hot states: D_O from uniform play (episodes of 20 steps from one
+    of 4 initial states), D_E (100 episodes) from an expert that takes its favoured action
+    per state 80% of the time. Returns the files and the tables the exact solution needs."""
+    rng = np.random.default_rng(seed)
+    p = rng.dirichlet(np.ones(states) * 0.3, size=(states, actions))  # P[s, a] -> s'
+    favoured = rng.integers(actions, size=states)
+    horizon = 20
+    eye = np.eye(states, dtype=np.float32)
+
+    def rollouts(episodes: int, expert: bool) -> list[np.ndarray]:
+        rec: list[list[int]] = [[], [], [], []]
+        for ep in range(episodes):
+            s = int(rng.integers(4))
+            for _ in range(horizon):
+                greedy = expert and rng.random() < 0.8
+                a = int(favoured[s]) if greedy else int(rng.integers(actions))
+                s2 = int(rng.choice(states, p=p[s, a]))
+                for column, value in zip(rec, (s, a, s2, ep)):
+                    column.append(value)
+                s = s2
+        return [np.array(column) for column in rec]
+
+    s, a, s2, ep = rollouts(rows // horizon, expert=False)
+    ends = np.append(np.diff(ep) != 0, True)
+    names = [f"s{i}" for i in range(states)]
+    dataset = tmp_path / "mdp.npz"
+    np.savez(
+        dataset,
+        observations=eye[s],
+        actions=np.eye(actions, dtype=np.float32)[a] * 2 - 1,
+        next_observations=eye[s2],
+        terminals=np.zeros(len(s), bool),
+        timeouts=ends,
+        episode_ids=ep,
+        metadata=np.array(json.dumps({
+            "env": None, "observation_names": names,
+            "action_names": [f"a{i}" for i in range(actions)],
+            "action_low": [-1.0] * actions, "action_high": [1.0] * actions,
+            "control_dt": 1.0, "behaviour": "uniform", "seed": seed,
+        })),
+    )
+    expert_s, _, _, expert_ep = rollouts(100, expert=True)
+    traces = tmp_path / "mdp_expert.npz"
+    np.savez(
+        traces,
+        observations=eye[expert_s],
+        episode_ids=expert_ep,
+        metadata=np.array(json.dumps({"env": None, "observation_names": names})),
+    )
+    tab = {"s": s, "s2": s2, "ep": ep, "terminals": np.zeros(len(s), bool), "expert_s": expert_s}
+    return dataset, traces, tab
+
+
+# the defaults, and the demos' Phase-0 settings (demos/*.yaml)
+DEMO_PHASE0 = {"hidden": [128, 128], "discriminator_steps": 500}
+
+
+@pytest.mark.parametrize(
+    ("states", "seed", "settings"),
+    [
+        (40, 0, {}),
+        pytest.param(40, 1, {}, marks=pytest.mark.slow),
+        pytest.param(12, 0, {}, marks=pytest.mark.slow),
+        pytest.param(12, 1, {}, marks=pytest.mark.slow),
+        pytest.param(40, 0, DEMO_PHASE0, marks=pytest.mark.slow),
+        pytest.param(40, 1, DEMO_PHASE0, marks=pytest.mark.slow),
+    ],
+)
+def test_phase0_at_default_settings_recovers_the_exact_expert_ratios(
+    tmp_path: Path, states: int, seed: int, settings: dict[str, object]
+) -> None:
+    """End to end, discriminator included: Phase 0 with the default networks and steps must
+    land within 5% (mean relative error) of the exact optimum of the KL dual solved on the
+    counts, R = log(p_E(s) / p_O(s)), and estimate KL(d_eta || d_O) within 10%. Before the
+    one-sided gradient penalty and the annealed learning rate: 12-15% at 40 states, no better
+    than uniform weights (12-13%), and KL overestimated by 40-120%."""
+    dataset, traces, tab = _random_mdp_files(tmp_path, states, seed)
+    torch.set_num_threads(1)
+    config = config_from_dict({
+        "algorithm": "smodice", "skills": 1, "seed": seed, "character": None,
+        "data": {"dataset": str(dataset), "traces": str(traces)},
+        "outer_iterations": 0, "policy_steps": 0, "threads": 1,
+    } | settings)
+    trainer = SkillTrainer(config, prepare(config, []))
+    assert trainer.run()
+    p_o = np.bincount(tab["s"], minlength=states) / len(tab["s"])
+    p_e = np.bincount(tab["expert_s"], minlength=states) / len(tab["expert_s"])
+    assert p_e.min() > 0  # every state is an expert state too, so R is finite
+    exact = _scipy_ratios(np.log(p_e / p_o)[tab["s"]], tab, gamma=config.gamma)
+    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    keep = p_o[tab["s"]] > 1e-3
+    rel = float(np.abs(ours[keep] - exact[keep]).mean() / exact[keep].mean())
+    uniform = float(np.abs(1 - exact[keep]).mean() / exact[keep].mean())
+    assert uniform > 0.1  # the ratios do vary: uniform weights are far off
+    assert rel < 0.05, f"mean relative error {rel:.3f} (uniform weights: {uniform:.3f})"
+    kl_ours, kl_exact = (float((x * np.log(x)).mean()) for x in (ours, exact))
+    assert abs(kl_ours - kl_exact) < 0.1 * kl_exact, f"KL {kl_ours:.4f} vs exact {kl_exact:.4f}"

@@ -47,3 +47,27 @@ def test_exporters_and_assets_live_inside_the_package() -> None:
         " (r.files('npcskills.assets') / 'quadruped.xml').is_file())"
     )
     assert out == "True True True"
+
+
+def test_no_merge_conflict_markers_in_tracked_files() -> None:
+    """A conflict left in a merge ships silently in docs (it once did, in docs/method.md)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    listed = subprocess.run(
+        ["git", "ls-files"], capture_output=True, text=True, cwd=root, timeout=60
+    )
+    if listed.returncode != 0:  # not a git checkout (an sdist): nothing to scan
+        return
+    markers = ("<<<<<<< ", ">>>>>>> ")
+    found = []
+    for name in listed.stdout.splitlines():
+        path = root / name
+        if path.suffix not in {".py", ".md", ".yaml", ".yml", ".toml", ".txt", ".cfg", ""}:
+            continue
+        if not path.is_file():
+            continue
+        for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if line.startswith(markers) or line == "=======":
+                found.append(f"{name}:{number}")
+    assert not found, f"merge conflict markers at {found}"

@@ -296,9 +296,12 @@ class SkillTrainer:
         alpha = torch.rand(m, b, 1, generator=self.generator)
         mix = (alpha * expert + (1 - alpha) * offline).requires_grad_(True)
         (grad,) = torch.autograd.grad(self._disc_logits(mix).sum(), mix, create_graph=True)
-        penalty = self.config.gradient_penalty * ((grad.norm(dim=-1) - 1) ** 2).mean(dim=1)
+        # one-sided (a Lipschitz bound, Petzka et al., ICLR 2018): the two-sided WGAN-GP form
+        # (norm - 1)^2 also pushes small slopes up to 1, which held the logits far from
+        # log(d_E / d_O) (mean error 0.21 in log units on a 40-state table; docs/method.md)
+        penalty = self.config.gradient_penalty * (F.relu(grad.norm(dim=-1) - 1) ** 2).mean(dim=1)
         loss = (bce + penalty).sum()
-        self._apply("state_disc", loss)
+        self._apply("state_disc", loss, self._annealed(self.config.discriminator_steps))
         return float(loss.detach()) / m
 
     @torch.no_grad()
@@ -324,7 +327,9 @@ class SkillTrainer:
         out: Tensor = module(states)[..., 0]
         return out  # [members, B, D] -> [members, B]
 
-    def _dual_step(self, name: str, module: nn.Module, reward: Tensor) -> float:
+    def _dual_step(
+        self, name: str, module: nn.Module, reward: Tensor, lr_scale: float = 1.0
+    ) -> float:
         """One KL-dual step for ``module``'s members; reward: [members, R]."""
         members = reward.shape[0]
         idx, log_count = self._virtual_rows(members)  # [members, B]
@@ -339,11 +344,22 @@ class SkillTrainer:
             e, self._values_of(module, self._initial_states(members)), self.config.gamma,
             log_count,
         ).sum()
-        self._apply(name, loss)
+        self._apply(name, loss, lr_scale)
         return float(loss.detach()) / members
 
     def _expert_value_step(self) -> float:
-        return self._dual_step("expert_value", self.expert_value, self.reward_expert)
+        return self._dual_step(
+            "expert_value", self.expert_value, self.reward_expert,
+            self._annealed(self.config.expert_value_steps),
+        )
+
+    def _annealed(self, steps: int) -> float:
+        """The learning-rate factor of Phase 0's fits at this step: 1 for the first half, then
+        linearly down to 1/steps at the last step. Phase 0's ratios are read off the final
+        iterate, and a constant rate leaves it jittering about the optimum (a 3-4% ratio error
+        from the value fit alone at the defaults; docs/method.md). A function of the step, so
+        a resumed run anneals exactly as an uninterrupted one."""
+        return min(1.0, 2.0 * (steps - self.step) / steps)
 
     @torch.no_grad()
     def _all_log_ratios(self, module: nn.Module, reward: Tensor) -> Tensor:
@@ -549,8 +565,10 @@ class SkillTrainer:
         self._apply("policies", loss)
         return float(loss.detach()) / z
 
-    def _apply(self, name: str, loss: Tensor) -> None:
+    def _apply(self, name: str, loss: Tensor, lr_scale: float = 1.0) -> None:
         optimizer = self.optimizers[name]
+        for group in optimizer.param_groups:
+            group["lr"] = self.config.lr * lr_scale
         optimizer.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
         optimizer.step()
