@@ -40,7 +40,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 import npcskills
 from npcskills.errors import ParityError, UserError
-from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.fileio import atomic_write_bytes, atomic_write_text, replaced_folder
 from npcskills.flavors import FLAVORS, Flavor, flavor_record
 from npcskills.runtime import (
     BUNDLE_INDEX,
@@ -398,6 +398,9 @@ def export(
         out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: is a file, expected a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
+        raise UserError(f"{out}: holds files but no {MANIFEST}; an export replaces its whole "
+                        "folder, so give a new or empty folder, or an earlier export's")
     models = [build_model(run, z, flavor, opset) for z in range(run.saved.skills)]
     if bundle:
         models.append(build_model(run, None, flavor, opset))
@@ -430,7 +433,11 @@ def export(
         },
         "files": result.files,
     }
-    for model in models:
-        atomic_write_bytes(out / model.file, model.data)
-    atomic_write_text(out / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    # the whole export is written beside ``out`` and swapped in at the end: a failed write
+    # (a full disk, a file size limit) leaves the earlier export as it was
+    with replaced_folder(out, "export") as staging:
+        for model in models:
+            atomic_write_bytes(staging / model.file, model.data)
+        atomic_write_text(staging / MANIFEST,
+                          json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return result

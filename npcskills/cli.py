@@ -155,12 +155,18 @@ def collect_command(
     type=click.Path(file_okay=False, path_type=Path),
     help="Continue the run in this directory from its last checkpoint.",
 )
+@click.option(
+    "--allow-dataset-change",
+    is_flag=True,
+    help="With --resume: go on although the dataset or traces changed since the run started.",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar or log lines on stderr.")
 def train_command(
     config: Path | None,
     out: Path | None,
     overrides: tuple[str, ...],
     resume: Path | None,
+    allow_dataset_change: bool,
     quiet: bool,
 ) -> None:
     """Learn the skills described by CONFIG (a YAML file).
@@ -173,7 +179,8 @@ def train_command(
     """
     from npcskills.train.run import skills_table, train
 
-    result = train(config, overrides, out=out, resume=resume, quiet=quiet)
+    result = train(config, overrides, out=out, resume=resume, quiet=quiet,
+                   allow_data_change=allow_dataset_change)
     summary = result.summary
     click.echo(f"run directory: {result.run_dir}")
     click.echo(
@@ -318,6 +325,14 @@ def main() -> None:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         sys.exit(130)
+    except OSError as exc:  # the file system's limits, wherever a file was touched
+        from npcskills.fileio import os_error_reason, short_path
+
+        reason = os_error_reason(exc)
+        if reason is None:
+            raise
+        click.echo(f"error: {short_path(exc.filename or 'a file')}: {reason}", err=True)
+        sys.exit(UserError.exit_code)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,10 @@ module (a test patches file opening to hold every other module to that). Layout:
                      ``[M, N]`` over the offline rows (what the evaluation's pictures show)
 - ``summary.json``   the figures of the finished run (``status: completed``); written last,
                      so its presence means the run is complete
+- ``train.lock``     held (``flock``) by the one process training the run, with its pid
+
+Every file is checked where it is read: a tampered or truncated one is one line naming it
+(:class:`~npcskills.errors.UserError`), never a traceback or a loop.
 
 ``RUN_FORMAT`` is stored in ``policies.pt``; runs from before it existed fail to load with
 one line saying so.
@@ -25,6 +29,8 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.fileio import atomic_write_bytes, atomic_write_text, file_sha256
 
 if TYPE_CHECKING:
     from npcskills.train.config import TrainConfig
@@ -46,7 +52,9 @@ LOG = "train.log"
 POLICIES = "policies.pt"
 RATIOS = "ratios.npz"
 SUMMARY = "summary.json"
+LOCK = "train.lock"
 EVAL_DIR = "eval"
+TRACE_SUFFIXES = (".npz", ".csv")
 RUN_FORMAT = 2
 """2: ``policies.pt`` carries ``run_format`` and the parity sample; ``ratios.npz`` exists."""
 PARITY_ROWS = 2000
@@ -175,34 +183,83 @@ class SavedPolicies:
         if missing:
             raise UserError(f"{where}: missing {', '.join(missing)}")
 
-        def arr(key: str) -> NDArray[np.float32]:
-            return np.array(payload[key].numpy(), dtype=np.float32)
+        import torch
 
-        try:
-            return cls(
-                skills=int(payload["skills"]),
-                hidden=tuple(int(h) for h in payload["hidden"]),
-                state_dict={k: v.detach().cpu() for k, v in payload["policies"].items()},
-                obs_mean=arr("obs_mean"),
-                obs_std=arr("obs_std"),
-                action_low=arr("action_low"),
-                action_high=arr("action_high"),
-                observation_names=tuple(str(n) for n in payload["observation_names"]),
-                action_names=tuple(str(n) for n in payload["action_names"]),
-                control_dt=float(payload["control_dt"]),
-                env=None if payload["env"] is None else str(payload["env"]),
-                env_id=None if payload["env_id"] is None else str(payload["env_id"]),
-                algorithm=str(payload["algorithm"]),
-                epsilon=float(payload["epsilon"]),
-                kl_estimates=tuple(float(v) for v in payload["kl_estimates"]),
-                data_sha256=str(payload["data_sha256"]),
-                parity_observations=arr("parity_observations"),
-                data_low=arr("data_low"),
-                data_high=arr("data_high"),
-                where=str(where),
-            )
-        except (AttributeError, TypeError, ValueError, KeyError) as exc:
-            raise UserError(f"{where}: a field has the wrong type ({exc})") from None
+        def checked(key: str, ok: Any, expected: str) -> Any:
+            value = payload[key]
+            if not ok(value):
+                shown = type(value).__name__ if isinstance(value, torch.Tensor) else repr(value)
+                raise UserError(f"{where}: '{key}' is {shown[:60]}, expected {expected}")
+            return value
+
+        def number(v: Any) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+        def count(v: Any) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+        def text(v: Any) -> bool:
+            return isinstance(v, str)
+
+        def texts(v: Any) -> bool:
+            return isinstance(v, (list, tuple)) and all(isinstance(n, str) for n in v)
+
+        def arr(key: str) -> NDArray[np.float32]:
+            tensor = checked(key, lambda v: isinstance(v, torch.Tensor), "a tensor")
+            return np.array(tensor.numpy(), dtype=np.float32)
+
+        weights = checked("policies", lambda v: isinstance(v, dict) and all(
+            isinstance(k, str) and isinstance(t, torch.Tensor) for k, t in v.items()
+        ), "a dict of tensors")
+        return cls(
+            skills=checked("skills", count, "a count"),
+            hidden=tuple(checked("hidden", lambda v: isinstance(v, (list, tuple)) and all(
+                count(h) for h in v), "a list of layer sizes")),
+            state_dict={k: v.detach().cpu() for k, v in weights.items()},
+            obs_mean=arr("obs_mean"),
+            obs_std=arr("obs_std"),
+            action_low=arr("action_low"),
+            action_high=arr("action_high"),
+            observation_names=tuple(checked("observation_names", texts, "a list of names")),
+            action_names=tuple(checked("action_names", texts, "a list of names")),
+            control_dt=float(checked("control_dt", number, "a number")),
+            env=checked("env", lambda v: v is None or text(v), "a name or None"),
+            env_id=checked("env_id", lambda v: v is None or text(v), "an id or None"),
+            algorithm=checked("algorithm", text, "a name"),
+            epsilon=float(checked("epsilon", number, "a number")),
+            kl_estimates=tuple(float(v) for v in checked(
+                "kl_estimates", lambda v: isinstance(v, (list, tuple)) and all(
+                    number(x) for x in v), "a list of numbers")),
+            data_sha256=checked("data_sha256", text, "a sha256"),
+            parity_observations=arr("parity_observations"),
+            data_low=arr("data_low"),
+            data_high=arr("data_high"),
+            where=str(where),
+        )
+
+
+def torch_load(path: Path) -> Any:
+    """``torch.load(weights_only=True)`` of a run file, or one line saying why it cannot be
+    read (torch's refusal of a pickled object is eight lines; this is one)."""
+    import pickle
+
+    import torch
+
+    try:
+        return torch.load(path, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "Weights only load failed" in str(exc):
+            raise UserError(f"{path}: holds pickled Python objects, which npcskills does not "
+                            "load (torch.load weights_only); not a file npcskills wrote") from None
+        raise UserError(f"{path}: cannot be read ({_first_line(exc)})") from None
+    except Exception as exc:  # a truncated or foreign file: torch raises many kinds
+        raise UserError(f"{path}: cannot be read ({type(exc).__name__}: "
+                        f"{_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return (text.splitlines()[0] if text else type(exc).__name__)[:200]
 
 
 def parity_sample(
@@ -249,22 +306,50 @@ class CompletedRun:
 
     @property
     def traces_path(self) -> Path:
-        return Path(str((self.summary.get("data") or {}).get("traces")))
+        """The expert traces the run trained on, checked before anything parses them: the
+        path summary.json records must name a ``.npz`` or ``.csv`` file whose sha256 is the
+        one recorded beside it, so a tampered summary cannot make eval read another file
+        (``../../etc/passwd``, a CSV of secrets)."""
+        where = f"{self.path / SUMMARY}: data.traces"
+        data = self.summary.get("data")
+        name = data.get("traces") if isinstance(data, dict) else None
+        expected = data.get("traces_sha256") if isinstance(data, dict) else None
+        if not isinstance(name, str) or not name:
+            raise UserError(f"{where} is missing")
+        path = Path(name)
+        if path.suffix.lower() not in TRACE_SUFFIXES:
+            raise UserError(f"{where}: '{name[:200]}' is not a .npz or .csv file (not read)")
+        if not isinstance(expected, str):
+            raise UserError(f"{where}_sha256 is missing (a run from before npcskills checked "
+                            "its traces); train the run again")
+        if not path.is_file():
+            raise UserError(f"{where}: {name[:200]}: no such file (moved since training?)")
+        found = file_sha256(path)
+        if found != expected:
+            raise UserError(f"{where}: {name[:200]} is not the file this run trained on "
+                            f"(sha256 {found[:12]}..., the run's {expected[:12]}...); not read")
+        return path
 
     def ratios(self) -> Ratios:
         path = self.path / RATIOS
+        if not path.is_file():
+            raise UserError(f"{self.path}: not a completed run directory (no {RATIOS})")
         try:
             with np.load(path, allow_pickle=False) as f:
-                return Ratios(
+                ratios = Ratios(
                     f["log_eta"], f["log_eta_expert"], f["log_eta_absorbing"],
                     f["log_eta_expert_absorbing"], int(f["absorbing_count"]),
                     f["reward_expert"],
                 )
-        except (OSError, KeyError, ValueError) as exc:
-            raise UserError(f"{path}: cannot be read ({exc})") from None
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise UserError(f"{path}: cannot be read ({_first_line(exc)})") from None
+        if ratios.log_eta.ndim != 2 or ratios.log_eta.shape[0] != self.policies.skills:
+            raise UserError(f"{path}: log_eta has shape {ratios.log_eta.shape}, expected "
+                            f"({self.policies.skills}, N)")
+        return ratios
 
     def metrics(self) -> list[dict[str, float]]:
-        return read_metrics(self.path)
+        return read_metrics(self.path, self.policies.skills)
 
 
 def read_summary(run_dir: Path) -> dict[str, Any]:
@@ -283,9 +368,10 @@ def read_summary(run_dir: Path) -> dict[str, Any]:
         summary = json.loads(path.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(summary, dict) or summary.get("status") != "completed":
-        status = summary.get("status") if isinstance(summary, dict) else None
-        raise UserError(f"{path}: status is {status!r}, not 'completed'")
+    if not isinstance(summary, dict):
+        raise UserError(f"{path}: expected a JSON object, got a {type(summary).__name__}")
+    if summary.get("status") != "completed":
+        raise UserError(f"{path}: status is {summary.get('status')!r:.80}, not 'completed'")
     return summary
 
 
@@ -301,8 +387,6 @@ def read_config_text(run_dir: Path) -> str:
 
 def load_completed(run_dir: Path) -> CompletedRun:
     """A completed run (UserError naming the file when something is missing or wrong)."""
-    import torch
-
     from npcskills.train.config import load_config
 
     summary = read_summary(run_dir)
@@ -310,11 +394,7 @@ def load_completed(run_dir: Path) -> CompletedRun:
     policies_path = run_dir / POLICIES
     if not policies_path.is_file():
         raise UserError(f"{run_dir}: not a completed run directory (no {POLICIES})")
-    try:
-        payload = torch.load(policies_path, weights_only=True)
-    except Exception as exc:  # a truncated or foreign file: torch raises many kinds
-        raise UserError(f"{policies_path}: cannot be read ({type(exc).__name__}: {exc})") from None
-    policies = SavedPolicies.from_payload(policies_path, payload)
+    policies = SavedPolicies.from_payload(policies_path, torch_load(policies_path))
     policies.network()  # the weights fit the names and hidden sizes, or one line says not
     return CompletedRun(
         path=run_dir,
@@ -340,19 +420,35 @@ def latest_run(root: Path = Path("runs")) -> Path:
     return max(candidates)[2]
 
 
-def read_metrics(run_dir: Path) -> list[dict[str, float]]:
-    """The rows of ``metrics.jsonl`` (none when the file is missing; damaged lines skipped)."""
+def read_metrics(run_dir: Path, skills: int | None = None) -> list[dict[str, float]]:
+    """The rows of ``metrics.jsonl`` (none when the file is missing). Every line must be a
+    JSON object of numbers (NaN allowed) holding the keys the pictures draw for ``skills``
+    skills; a line that is not is one error naming it (the file is written atomically, so a
+    bad line was put there by hand)."""
     path = run_dir / METRICS
     if not path.is_file():
         return []
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    needed = {"iteration", "train/skill_accuracy", "train/expert_accuracy"}
+    needed |= {f"train/{k}/{z}" for z in range(skills or 0) for k in ("kl", "imitation_weight")}
     rows = []
-    for line in path.read_text(encoding="utf-8").splitlines():
+    for number, line in enumerate(text.splitlines(), start=1):
         try:
             row = json.loads(line)
         except ValueError:
-            continue
-        if isinstance(row, dict):
-            rows.append(row)
+            raise UserError(f"{path}: line {number} is not JSON: {line[:60]!r}") from None
+        if not isinstance(row, dict) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in row.values()
+        ):
+            raise UserError(f"{path}: line {number} is not a JSON object of numbers: "
+                            f"{line[:60]!r}")
+        missing = sorted(needed - set(row)) if skills is not None else []
+        if missing:
+            raise UserError(f"{path}: line {number} lacks '{missing[0]}'")
+        rows.append(row)
     return rows
 
 
@@ -362,6 +458,13 @@ def is_completed(run_dir: Path) -> bool:
 
 
 def has_run(run_dir: Path) -> bool:
+    """Training got as far as its first checkpoint (or finished): a run to resume or keep.
+    A folder holding only ``config.yaml`` and ``train.log`` stopped before that (bad data,
+    Ctrl-C during collection, a full disk) and may be started over (docs/training.md)."""
+    return (run_dir / CHECKPOINT).exists() or (run_dir / SUMMARY).exists()
+
+
+def has_config(run_dir: Path) -> bool:
     return (run_dir / CONFIG).exists()
 
 
@@ -386,24 +489,109 @@ def read_config(run_dir: Path) -> TrainConfig:
     return load_config(run_dir / CONFIG)
 
 
-def save_checkpoint(run_dir: Path, trainer_state: dict[str, Any], wall_seconds: float) -> None:
+@dataclass(frozen=True)
+class Checkpoint:
+    """``checkpoint.pt``: the trainer's state, the wall time so far, and what the run started
+    from (its resolved config and its input files' sha256), so that a resume can refuse an
+    edited ``config.yaml`` or changed data. ``started`` is empty in checkpoints from before
+    it was stored."""
+
+    trainer: dict[str, Any]
+    wall_seconds: float
+    started: dict[str, Any]
+
+
+def save_checkpoint(run_dir: Path, checkpoint: Checkpoint) -> None:
     import torch
 
     buffer = io.BytesIO()
-    torch.save({"trainer": trainer_state, "wall_seconds": wall_seconds}, buffer)
+    torch.save({"trainer": checkpoint.trainer, "wall_seconds": checkpoint.wall_seconds,
+                "started": checkpoint.started}, buffer)
     atomic_write_bytes(run_dir / CHECKPOINT, buffer.getvalue())
 
 
-def load_checkpoint(run_dir: Path) -> tuple[dict[str, Any], float]:
-    """(trainer state, wall seconds so far) of the last checkpoint."""
-    import torch
-
+def load_checkpoint(run_dir: Path) -> Checkpoint:
+    """The last checkpoint, its fields' types checked (the trainer checks its own state)."""
     path = run_dir / CHECKPOINT
+    if not path.is_file():
+        raise UserError(f"{path}: missing")
+    state = torch_load(path)
+    if not isinstance(state, dict) or not isinstance(state.get("trainer"), dict):
+        raise UserError(f"{path}: not a checkpoint (no trainer state)")
+    wall = state.get("wall_seconds")
+    if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not math.isfinite(wall):
+        raise UserError(f"{path}: wall_seconds is {wall!r:.40}, expected a number")
+    started = state.get("started", {})
+    if not isinstance(started, dict):
+        raise UserError(f"{path}: 'started' is a {type(started).__name__}, expected a dict")
+    return Checkpoint(state["trainer"], float(wall), started)
+
+
+class RunLock:
+    """``train.lock``: one training process per run directory.
+
+    The lock is ``flock`` on the file (released by the kernel when its holder dies, however
+    it dies), and the file holds the holder's pid for the message. A lock file left by a
+    dead process (kill -9, a crash) is therefore stale by construction: the next
+    :meth:`acquire` takes it over and says whose it was.
+    """
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK
+        self._fd: int | None = None
+        self.stale_pid: int | None = None  # the dead holder whose lock was taken over
+
+    def acquire(self) -> RunLock:
+        import fcntl
+
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise UserError(f"{self.path}: cannot create the run lock "
+                                f"({exc.strerror or exc})") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = _read_pid(fd)
+                os.close(fd)
+                raise UserError(
+                    f"{self.path.parent}: process {holder or '?'} is training this run (it "
+                    f"holds {LOCK}); wait for it, or stop it first"
+                ) from None
+            # the file may have been removed and made again while we waited: lock that one
+            if os.path.exists(self.path) and os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                break
+            os.close(fd)
+        self.stale_pid = _read_pid(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except OSError:
+            pass
+        os.close(self._fd)  # closing drops the flock
+        self._fd = None
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
     try:
-        state = torch.load(path, weights_only=True)
-        return state["trainer"], float(state["wall_seconds"])
-    except Exception as exc:  # truncated, foreign or from another version
-        raise UserError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from None
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        return int(text) if text.isdigit() else None
+    except OSError:
+        return None
 
 
 def write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:

@@ -11,16 +11,20 @@ them from here.
 - :meth:`SkillSet.load` opens an export folder through its ``manifest.json`` and checks
   every file's sha256 first.
 
-Sessions run with one intra-op thread by default (``threads=``), so a game's own worker
-threads are never competed with behind its back. Every problem with an asset (a missing or
-corrupted file, a missing metadata key, an unknown format version, observations of the
-wrong width) is a :class:`~npcskills.errors.UserError` that names the file.
+Sessions run with one intra-op thread by default (``threads=``, 1 to :data:`MAX_THREADS`),
+so a game's own worker threads are never competed with behind its back. Every problem with
+an asset (a missing or corrupted file, a manifest entry outside its folder, a missing
+metadata key, an unknown format version, observations of the wrong width, a skill index
+that is not an integer) is a :class:`~npcskills.errors.UserError` that names the file.
+Observations holding NaN or inf give NaN (or saturated) actions; ``nonfinite=`` says what
+happens then: ``"warn"`` (the default) warns once per asset, ``"raise"`` refuses the call.
 """
 
 from __future__ import annotations
 
 import json
 import threading
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,7 +34,7 @@ import onnxruntime as ort
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
-from npcskills.fileio import file_sha256
+from npcskills.fileio import file_sha256, inside
 from npcskills.flavors import FLAVORS
 
 FORMAT_VERSION = "1"
@@ -72,10 +76,19 @@ METADATA_KEYS: tuple[str, ...] = (
 """Every ``metadata_props`` key an asset carries (docs/asset-format.md says what each means)."""
 
 
+MAX_THREADS = 256
+"""The most intra-op threads a session may ask for. onnxruntime starts every thread up front
+(``threads=10**6`` grew past 17 GB before failing); a policy this size gains nothing beyond a
+few, and no game machine has more cores than this."""
+NONFINITE = ("warn", "raise")
+"""What a call does with NaN or inf observations: warn once per asset, or refuse."""
+
+
 def session_options(threads: int = 1) -> ort.SessionOptions:
     """Explicit thread settings: ``threads`` intra-op threads, one inter-op, sequential."""
-    if threads < 1:
-        raise UserError(f"threads must be at least 1, got {threads}")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
+            or not 1 <= threads <= MAX_THREADS:
+        raise UserError(f"threads must be an integer from 1 to {MAX_THREADS}, got {threads!r}")
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
@@ -87,22 +100,25 @@ def session_options(threads: int = 1) -> ort.SessionOptions:
 class SkillPolicy:
     """One exported asset: a single skill, or the bundle of every skill (``skill`` input)."""
 
-    def __init__(self, path: Path, session: ort.InferenceSession, meta: dict[str, str]) -> None:
+    def __init__(self, path: Path, session: ort.InferenceSession, meta: dict[str, str],
+                 nonfinite: str = "warn") -> None:
         self.path = path
         self.session = session
         self.metadata = dict(meta)
         self._bound = threading.local()  # per thread: IOBinding and buffers (see _run)
+        self.nonfinite = _nonfinite(nonfinite)
+        self._warned_nonfinite = False
         where = str(path)
         self.flavor = meta["model.flavor"]
         if self.flavor not in FLAVORS:
             raise UserError(f"{where}: unknown flavor '{self.flavor}' (model.flavor)")
         self.contract = FLAVORS[self.flavor]
-        self.observation_names: tuple[str, ...] = tuple(_json(where, meta, "obs.names"))
-        self.action_names: tuple[str, ...] = tuple(_json(where, meta, "action.names"))
+        self.observation_names = _names(where, meta, "obs.names")
+        self.action_names = _names(where, meta, "action.names")
         self.obs_dim = _int(where, meta, "obs.dim")
         self.act_dim = _int(where, meta, "action.dim")
-        self.action_low = np.asarray(_json(where, meta, "action.low"), dtype=np.float32)  # (A,)
-        self.action_high = np.asarray(_json(where, meta, "action.high"), dtype=np.float32)  # (A,)
+        self.action_low = _floats(where, meta, "action.low")  # (A,)
+        self.action_high = _floats(where, meta, "action.high")  # (A,)
         self.control_dt = _float(where, meta, "control.dt")
         self.skill_count = _int(where, meta, "skill.count")
         self.skill_name = meta["skill.name"]
@@ -134,14 +150,16 @@ class SkillPolicy:
                             f"obs.dim says {self.obs_dim}")
 
     @classmethod
-    def load(cls, path: str | Path, threads: int = 1) -> SkillPolicy:
+    def load(cls, path: str | Path, threads: int = 1, nonfinite: str = "warn") -> SkillPolicy:
         """Open ``path`` and check that it is an npcskills asset this runtime can read."""
         path = Path(path)
+        options = session_options(threads)  # the bound, before any file is opened
+        _nonfinite(nonfinite)
         if not path.is_file():
             raise UserError(f"{path}: no such file")
         try:
             session = ort.InferenceSession(
-                str(path), sess_options=session_options(threads), providers=["CPUExecutionProvider"]
+                str(path), sess_options=options, providers=["CPUExecutionProvider"]
             )
         except UserError:
             raise
@@ -160,7 +178,7 @@ class SkillPolicy:
         if missing:
             raise UserError(f"{path}: metadata key{'s' if len(missing) > 1 else ''} "
                             f"{', '.join(repr(k) for k in missing)} missing")
-        return cls(path, session, meta)
+        return cls(path, session, meta, nonfinite)
 
     def __call__(
         self, obs: NDArray[np.floating[Any]], skills: NDArray[np.integer[Any]] | None = None
@@ -168,7 +186,8 @@ class SkillPolicy:
         """Actions ``(B, A)`` in the character's units for observations ``(B, D)``.
 
         A single observation ``(D,)`` gives a single action ``(A,)``. The bundle needs
-        ``skills`` ``(B,)``, one skill index per row.
+        ``skills`` ``(B,)``, one integer skill index per row (a float index is refused, not
+        truncated). NaN or inf in ``obs``: see ``nonfinite`` in the module's docstring.
         """
         x = np.asarray(obs, dtype=np.float32)
         single = x.ndim == 1
@@ -176,12 +195,18 @@ class SkillPolicy:
             got = x.shape[-1] if x.ndim in (1, 2) else f"shape {tuple(np.shape(obs))}"
             raise UserError(f"{self.path}: observations have {got} features; this model takes "
                             f"{self.obs_dim} ({', '.join(self.observation_names)})")
+        if not np.isfinite(x).all():  # ~1 us for one row: cheap beside the ~25 us call
+            self._nonfinite_observations(x)
         rows = 1 if single else x.shape[0]
         index = None
         if self.is_bundle:
             if skills is None:
                 raise UserError(f"{self.path}: the bundle needs a skill index per row (skills=)")
-            index = np.asarray(skills, dtype=np.int64).reshape(-1)  # (B,)
+            given = np.asarray(skills)
+            if given.dtype.kind not in "iu":
+                raise UserError(f"{self.path}: skill indices must be integers, got "
+                                f"{given.dtype} (a float index is not rounded)")
+            index = given.astype(np.int64).reshape(-1)  # (B,)
             if index.shape[0] != rows:
                 raise UserError(f"{self.path}: {index.shape[0]} skill indices for "
                                 f"{rows} observations")
@@ -194,6 +219,20 @@ class SkillPolicy:
         if self.contract.action_space == "unit":  # [-1, 1] -> the character's bounds
             out = self.action_low + (out + 1.0) * 0.5 * (self.action_high - self.action_low)
         return out[0] if single else out
+
+    def _nonfinite_observations(self, x: NDArray[np.float32]) -> None:
+        """NaN or inf in the observations: refuse, or warn once per asset (``nonfinite``)."""
+        rows, cols = np.nonzero(~np.isfinite(np.atleast_2d(x)))
+        message = (f"{self.path}: observation '{self.observation_names[cols[0]]}' is "
+                   f"{np.atleast_2d(x)[rows[0], cols[0]]} (row {rows[0]}; "
+                   f"{len(rows)} non-finite value{'s' if len(rows) > 1 else ''}): "
+                   "its actions are NaN or saturated")
+        if self.nonfinite == "raise":
+            raise UserError(message)
+        if not self._warned_nonfinite:
+            self._warned_nonfinite = True
+            warnings.warn(message + " (warned once per asset; nonfinite='raise' refuses)",
+                          RuntimeWarning, stacklevel=3)
 
     def _run(
         self, x: NDArray[np.float32], index: NDArray[np.int64] | None, rows: int
@@ -236,7 +275,11 @@ class SkillPolicy:
 
 
 class SkillSet:
-    """Every asset of one export folder, loaded through its manifest (sha256 checked)."""
+    """Every asset of one export folder, loaded through its manifest (sha256 checked).
+
+    ``skills[z]`` is skill ``z``: the manifest must list every skill of ``skill.count``
+    exactly once (a gap would otherwise shift every later skill down by one).
+    """
 
     def __init__(
         self, directory: Path, manifest: dict[str, Any], skills: Sequence[SkillPolicy],
@@ -248,38 +291,53 @@ class SkillSet:
         self.bundle = bundle
 
     @classmethod
-    def load(cls, directory: str | Path, threads: int = 1) -> SkillSet:
+    def load(cls, directory: str | Path, threads: int = 1, nonfinite: str = "warn") -> SkillSet:
         directory = Path(directory)
+        session_options(threads)  # the bounds, before any file is opened
+        _nonfinite(nonfinite)
         path = directory / MANIFEST
         if not path.is_file():
             raise UserError(f"{directory}: no {MANIFEST} (not an npcskills export folder)")
         try:
             manifest = json.loads(path.read_text(encoding="utf-8"))
             version = manifest["npcskills.format_version"]
-            entries = list(manifest["files"])
+            entries = manifest["files"]
         except (ValueError, KeyError, TypeError) as exc:
             raise UserError(f"{path}: not a valid manifest ({type(exc).__name__}: {exc})") from None
         if version != FORMAT_VERSION:
             raise UserError(f"{path}: format version '{version}' is not supported; this runtime "
                             f"reads version {FORMAT_VERSION}")
+        if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+            raise UserError(f"{path}: 'files' must be a list of entries "
+                            '{"file": ..., "sha256": ...}')
         skills: dict[int, SkillPolicy] = {}
         bundle = None
-        for entry in entries:
-            file = directory / str(entry.get("file"))
+        for i, entry in enumerate(entries):
+            file = inside(directory, entry.get("file"), f"{path}: files[{i}].file")
             if not file.is_file():
                 raise UserError(f"{file}: listed in {MANIFEST} but missing")
             if file_sha256(file) != entry.get("sha256"):
                 raise UserError(f"{file}: sha256 differs from {MANIFEST} (changed or corrupted)")
-            policy = SkillPolicy.load(file, threads=threads)
+            policy = SkillPolicy.load(file, threads=threads, nonfinite=nonfinite)
             if policy.is_bundle:
                 bundle = policy
-            else:
-                assert policy.skill_index is not None
-                skills[policy.skill_index] = policy
+                continue
+            assert policy.skill_index is not None
+            if policy.skill_index in skills:
+                raise UserError(f"{path}: skill {policy.skill_index} is listed twice "
+                                f"({skills[policy.skill_index].path.name}, {file.name})")
+            skills[policy.skill_index] = policy
         if not skills:
             raise UserError(f"{path}: lists no skill")
         ordered = [skills[z] for z in sorted(skills)]
         first = ordered[0]
+        missing = sorted(set(range(first.skill_count)) - set(skills))
+        if missing or len(skills) != first.skill_count:
+            raise UserError(f"{path}: lists skills {sorted(skills)} of skill.count "
+                            f"{first.skill_count}; "
+                            + (f"skill {missing[0]} is missing" if missing else
+                               "indices outside 0..skill.count-1")
+                            + " (skills are addressed by their index)")
         for policy in ordered[1:] + ([bundle] if bundle else []):
             if (policy.observation_names, policy.action_names, policy.env_id) != (
                 first.observation_names, first.action_names, first.env_id
@@ -315,6 +373,30 @@ def _json(where: str, meta: dict[str, str], key: str) -> Any:
     except ValueError:
         value = meta[key][:80]
         raise UserError(f"{where}: metadata '{key}' is not valid JSON: {value!r}") from None
+
+
+def _names(where: str, meta: dict[str, str], key: str) -> tuple[str, ...]:
+    value = _json(where, meta, key)
+    if not isinstance(value, list) or not all(isinstance(n, str) for n in value):
+        raise UserError(f"{where}: metadata '{key}' must be a JSON list of names, got "
+                        f"{meta[key][:80]!r}")
+    return tuple(value)
+
+
+def _floats(where: str, meta: dict[str, str], key: str) -> NDArray[np.float32]:
+    value = _json(where, meta, key)
+    if not isinstance(value, list) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+    ):
+        raise UserError(f"{where}: metadata '{key}' must be a JSON list of numbers, got "
+                        f"{meta[key][:80]!r}")
+    return np.asarray(value, dtype=np.float32)
+
+
+def _nonfinite(value: str) -> str:
+    if value not in NONFINITE:
+        raise UserError(f"nonfinite must be one of {', '.join(NONFINITE)}, got {value!r}")
+    return value
 
 
 def _int(where: str, meta: dict[str, str], key: str) -> int:

@@ -16,7 +16,7 @@ from npcskills.evaluate.evaluation import (
     evaluate,
     load_for_eval,
 )
-from npcskills.fileio import atomic_write_bytes, atomic_write_text
+from npcskills.fileio import atomic_write_bytes, atomic_write_text, replaced_folder
 from npcskills.rollout import Episode, run_episodes
 from npcskills.rundir import EVAL_DIR
 
@@ -37,9 +37,11 @@ def run_eval(
     result, rollouts = evaluate(run, episodes, seed, blocked)
     if other is not None:
         result["baseline"], _ = evaluate(other, episodes, seed, blocked)
-    out = run_dir / EVAL_DIR
-    result["pictures"] = draw(run, rollouts, out, seed, blocked)
-    atomic_write_text(out / "eval.json", json.dumps(result, indent=2) + "\n")
+    # RUN/eval/ is written whole beside itself and swapped in: a failed write keeps the
+    # earlier evaluation, never half of each
+    with replaced_folder(run_dir / EVAL_DIR, "evaluation") as out:
+        result["pictures"] = draw(run, rollouts, out, seed, blocked)
+        atomic_write_text(out / "eval.json", json.dumps(result, indent=2) + "\n")
     return result, table(result)
 
 

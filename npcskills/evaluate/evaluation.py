@@ -108,6 +108,7 @@ def load_for_eval(run_dir: Path) -> LoadedRun:
             "simulator to evaluate it in"
         )
     traces = ExpertTraces.load(run.traces_path)
+    run.ratios(), run.metrics()  # read now: a missing or damaged file fails before rollouts
     names = saved.observation_names
     return LoadedRun(
         run=run,

@@ -10,7 +10,7 @@ from typing import Any
 
 from npcskills import rundir
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_text
+from npcskills.fileio import atomic_write_text, inside
 
 SECTIONS = ("config", "skills", "gifs", "plots")
 _MIME = {".gif": "image/gif", ".png": "image/png"}
@@ -47,24 +47,98 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
     return "".join(out) + "</table>"
 
 
-def _num(value: Any, digits: int = 3) -> str:
+def _num(value: float | None, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}f}"
 
 
-def _failure_section(diagnostics: Any) -> str:
+class _Record:
+    """A JSON object from a run file whose every field is type-checked where it is read, so
+    a tampered ``summary.json`` or ``eval.json`` is one line naming the file and the field,
+    and only checked numbers (or escaped text) reach the page."""
+
+    def __init__(self, where: str, data: Any) -> None:
+        if not isinstance(data, dict):
+            raise UserError(f"{where}: expected a JSON object, got {type(data).__name__}")
+        self.where, self.data = where, data
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def _get(self, key: str, kinds: tuple[type, ...], expected: str, optional: bool) -> Any:
+        if key not in self.data:
+            raise UserError(f"{self.where}: '{key}' is missing")
+        value = self.data[key]
+        if value is None and optional:
+            return None
+        if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+            raise UserError(f"{self.where}: '{key}' is {json.dumps(value)[:80]}, expected "
+                            f"{expected}")
+        return value
+
+    def number(self, key: str) -> float:
+        return float(self._get(key, (int, float), "a number", False))
+
+    def number_or_none(self, key: str) -> float | None:
+        value = self._get(key, (int, float), "a number or null", True)
+        return None if value is None else float(value)
+
+    def integer(self, key: str) -> int:
+        return int(self._get(key, (int,), "an integer", False))
+
+    def text(self, key: str) -> str:
+        return str(self._get(key, (str,), "text", False))
+
+    def text_or_none(self, key: str) -> str | None:
+        value = self._get(key, (str,), "text or null", True)
+        return None if value is None else str(value)
+
+    def flag_or_none(self, key: str) -> bool | None:
+        value = self._get(key, (bool,), "true, false or null", True)
+        return None if value is None else bool(value)
+
+    def record(self, key: str) -> _Record:
+        return _Record(f"{self.where} '{key}'", self._get(key, (dict,), "an object", False))
+
+    def records(self, key: str) -> list[_Record]:
+        items = self._get(key, (list,), "a list", False)
+        return [_Record(f"{self.where} '{key}'[{i}]", v) for i, v in enumerate(items)]
+
+    def items(self, key: str, kinds: tuple[type, ...], expected: str) -> list[Any]:
+        items = self._get(key, (list,), f"a list of {expected}", False)
+        for i, v in enumerate(items):
+            if isinstance(v, bool) and bool not in kinds or not isinstance(v, kinds):
+                raise UserError(f"{self.where}: '{key}'[{i}] is {json.dumps(v)[:80]}, expected "
+                                f"{expected}")
+        return list(items)
+
+    def numbers_or_none(self, key: str) -> list[float | None]:
+        values = self.items(key, (int, float, type(None)), "numbers or nulls")
+        return [None if v is None else float(v) for v in values]
+
+    def numbers_by_name(self, key: str) -> dict[str, float | None]:
+        table = self.record(key)
+        return {name: table.number_or_none(name) for name in table.data}
+
+
+def _failure_section(summary: _Record) -> str:
     """Weight shares around the terminals, and the warnings (summary.json's figures)."""
-    if not isinstance(diagnostics, dict) or not diagnostics.get("uniform"):
+    if not summary.has("terminal_diagnostics") or summary.data["terminal_diagnostics"] is None:
         return ""
-    k = diagnostics["k"]
+    diagnostics = summary.record("terminal_diagnostics")
+    if not diagnostics.data.get("uniform"):
+        return ""
+    k = diagnostics.integer("k")
     kinds = (("falling_episodes", "episodes that end in a terminal"),
              ("pre_terminal_rows", f"last {k} rows before a terminal"))
-    who = [("uniform", diagnostics["uniform"])]
-    who += [(f"expert {i}" if len(diagnostics["expert"]) > 1 else "expert", e)
-            for i, e in enumerate(diagnostics["expert"])]
-    who += [(f"skill {z}", f) for z, f in enumerate(diagnostics.get("skills") or [])]
-    rows = [[label, *(f"{100 * float(figures[key]):.1f}%" for _, figures in who)]
+    experts = diagnostics.records("expert")
+    who = [("uniform", diagnostics.record("uniform"))]
+    who += [(f"expert {i}" if len(experts) > 1 else "expert", e) for i, e in enumerate(experts)]
+    if diagnostics.has("skills") and diagnostics.data["skills"] is not None:
+        who += [(f"skill {z}", f) for z, f in enumerate(diagnostics.records("skills"))]
+    rows = [[label, *(f"{100 * figures.number(key):.1f}%" for _, figures in who)]
             for key, label in kinds]
-    warnings = "".join(f"<li>{html.escape(str(w))}</li>" for w in diagnostics.get("warnings", []))
+    listed = diagnostics.items("warnings", (str,), "text") if diagnostics.has("warnings") else []
+    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in listed)
     return (
         '<section id="failure"><h2>Weight on failure</h2>'
         + _table(["share of the weight on", *(w for w, _ in who)], rows)
@@ -73,80 +147,107 @@ def _failure_section(diagnostics: Any) -> str:
     )
 
 
+def _pictures(result: _Record, eval_dir: Path) -> list[Path]:
+    """The pictures eval.json lists, each a .gif or .png file inside ``eval_dir`` (a name
+    that leaves it, through ``..``, an absolute path or a link, is refused: a report is
+    passed around, and must carry nothing from outside its run)."""
+    paths = []
+    for i, name in enumerate(result.items("pictures", (str,), "file names")):
+        where = f"{result.where}: pictures[{i}]"
+        path = inside(eval_dir, name, where)
+        if path.suffix not in _MIME:
+            raise UserError(f"{where}: '{name[:200]}' is not a .gif or .png picture")
+        if not path.is_file():
+            raise UserError(f"{eval_dir}: {name[:200]} is listed in eval.json but missing")
+        paths.append(path)
+    return paths
+
+
 def build(run_dir: Path) -> str:
-    summary = rundir.read_summary(run_dir)
+    """The page. Every figure is type-checked before it is formatted and every text from the
+    run directory is HTML-escaped (docs/evaluation.md, "The report")."""
+    summary = _Record(str(run_dir / rundir.SUMMARY), rundir.read_summary(run_dir))
     config = rundir.read_config_text(run_dir)
-    eval_path = run_dir / rundir.EVAL_DIR / "eval.json"
+    eval_dir = run_dir / rundir.EVAL_DIR
+    eval_path = eval_dir / "eval.json"
     if not eval_path.is_file():
         raise UserError(f"{run_dir}: no evaluation yet; run npcskills eval {run_dir} first")
     try:
-        result = json.loads(eval_path.read_text(encoding="utf-8"))
+        loaded = json.loads(eval_path.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise UserError(f"{eval_path}: not valid JSON ({exc})") from None
-    style = sorted(result["skills"][0]["style"]) if result["skills"] else []
+    result = _Record(str(eval_path), loaded)
+    skills = result.records("skills")
+    kl = summary.numbers_or_none("kl_estimates")
+    weights = summary.numbers_or_none("imitation_weights")
+    if len(kl) < len(skills) or len(weights) < len(skills):
+        raise UserError(f"{summary.where}: {len(kl)} KL estimates and {len(weights)} imitation "
+                        f"weights for the {len(skills)} skills of {eval_path.name}")
+    styles = [skill.numbers_by_name("style") for skill in skills]
+    style = sorted(styles[0]) if styles else []
     rows = []
-    for z, skill in enumerate(result["skills"]):
+    for z, (skill, values) in enumerate(zip(skills, styles)):
         rows.append(
             [
                 str(z),
-                _num(summary["kl_estimates"][z]),
-                _num(summary["imitation_weights"][z], 2),
-                f"{skill['task_metric']:.2f} ± {skill['task_metric_std']:.2f}",
-                _num(skill["imitation_divergence"], 2),
-                *(_num(skill["style"][f]) for f in style),
+                _num(kl[z]),
+                _num(weights[z], 2),
+                f"{skill.number('task_metric'):.2f} ± {skill.number('task_metric_std'):.2f}",
+                _num(skill.number_or_none("imitation_divergence"), 2),
+                *(_num(values.get(f)) for f in style),
             ]
         )
-    expert = result["expert"]
-    sf = result["successor_feature_distance"]
+    expert = result.record("expert")
+    sf = result.record("successor_feature_distance")
     facts = [
-        f"expert traces' task metric: {_num(expert['task_metric'])}; divergence floor "
-        f"(expert half against half): {_num(expert['imitation_divergence_floor'], 2)}",
-        f"successor-feature distance: mean pairwise {sf['mean_pairwise']:.3f}, "
-        f"minimum {sf['min_pairwise']:.3f}",
-        f"ratio L1 pairwise (offline): {summary['ratio_l1_pairwise']:.3f}",
+        f"expert traces' task metric: {_num(expert.number_or_none('task_metric'))}; divergence "
+        f"floor (expert half against half): "
+        f"{_num(expert.number_or_none('imitation_divergence_floor'), 2)}",
+        f"successor-feature distance: mean pairwise {sf.number('mean_pairwise'):.3f}, "
+        f"minimum {sf.number('min_pairwise'):.3f}",
+        f"ratio L1 pairwise (offline): {summary.number('ratio_l1_pairwise'):.3f}",
     ]
-    if "blocked" in result:
+    if result.has("blocked"):
+        blocked = result.record("blocked").number("any_skill_success")
+        facts.append(f"blocked runner: any-skill success {blocked:.2f}")
+    if result.has("baseline"):
+        b = result.record("baseline")
         facts.append(
-            f"blocked runner: any-skill success {result['blocked']['any_skill_success']:.2f}"
+            f"baseline {b.text('algorithm')} ({b.data.get('run_id')}): successor-feature "
+            f"distance {b.record('successor_feature_distance').number('mean_pairwise'):.3f}"
         )
-    if "baseline" in result:
-        b = result["baseline"]
-        facts.append(
-            f"baseline {b['algorithm']} ({b.get('run_id')}): successor-feature distance "
-            f"{b['successor_feature_distance']['mean_pairwise']:.3f}"
-        )
-    met = summary.get("constraints_met")
+    met = summary.flag_or_none("constraints_met") if summary.has("constraints_met") else None
     if met is not None:
+        within = summary.items("kl_within_eps", (bool,), "true or false")
         facts.append(
             "KL constraints met (unclipped KL <= 1.1 epsilon for every skill)" if met else
             "KL constraints NOT met for skills "
-            + ", ".join(str(z) for z, ok in enumerate(summary["kl_within_eps"]) if not ok)
+            + ", ".join(str(z) for z, ok in enumerate(within) if not ok)
         )
-    if result.get("skill_identifiability") is not None:
-        facts.append(f"skill identifiability in rollouts: {result['skill_identifiability']:.2f}"
-                     f" (chance {1 / len(result['skills']):.2f})")
-    failure_html = _failure_section(summary.get("terminal_diagnostics"))
-    pictures = result.get("pictures", [])
-    gifs = [p for p in pictures if p.endswith(".gif")]
-    plots = [p for p in pictures if p.endswith(".png")]
-    missing = [p for p in pictures if not (run_dir / "eval" / p).is_file()]
-    if missing:
-        raise UserError(f"{run_dir / 'eval'}: {missing[0]} is listed in eval.json but missing")
+    ident = result.number_or_none("skill_identifiability") if result.has(
+        "skill_identifiability") else None
+    if ident is not None and skills:
+        facts.append(f"skill identifiability in rollouts: {ident:.2f}"
+                     f" (chance {1 / len(skills):.2f})")
+    failure_html = _failure_section(summary)
+    pictures = _pictures(result, eval_dir)
+    gifs = [p for p in pictures if p.suffix == ".gif"]
+    plots = [p for p in pictures if p.suffix == ".png"]
     gif_html = "".join(
-        _image(run_dir / "eval" / g, g.replace(".gif", "").replace("_", " "))
-        for g in (["skills.gif"] if "skills.gif" in gifs else [])
-        + [g for g in gifs if g != "skills.gif"]
+        _image(g, g.stem.replace("_", " "))
+        for g in sorted(gifs, key=lambda g: g.name != "skills.gif")  # the side by side first
     )
-    plot_html = "".join(_image(run_dir / "eval" / p, _CAPTIONS.get(p, p)) for p in plots)
+    plot_html = "".join(_image(p, _CAPTIONS.get(p.name, p.name)) for p in plots)
     head = ["skill", "KL", "weight", "task", "imitation div.", *style]
+    env = summary.text_or_none("env")
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
 <title>npcskills report: {html.escape(run_dir.name)}</title>
 <style>{_STYLE}</style></head><body>
 <h1>{html.escape(run_dir.name)}</h1>
-<p class="sub">{html.escape(summary["algorithm"])} on {html.escape(str(summary["env"]))}:
-{summary["skills"]} skills, epsilon {summary["epsilon"]:g};
-evaluated over {result["episodes"]} episodes (seed {result["seed"]})</p>
+<p class="sub">{html.escape(summary.text("algorithm"))} on {html.escape(str(env))}:
+{summary.integer("skills")} skills, epsilon {summary.number("epsilon"):g};
+evaluated over {result.integer("episodes")} episodes (seed {result.integer("seed")})</p>
 <section id="config"><h2>Config</h2><pre>{html.escape(config)}</pre></section>
 <section id="skills"><h2>Skills</h2>{_table(head, rows)}
 <ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>

@@ -2,6 +2,12 @@
 
 The run directory's files are :mod:`npcskills.rundir`'s: this module says what goes into
 them and when, that one how they are named, written and read.
+
+One process trains a run at a time (:class:`~npcskills.rundir.RunLock`). A run that stopped
+before its first checkpoint (bad data, Ctrl-C during collection, a full disk) holds nothing
+to resume, so the same command starts it over. A resume trains the run that was started:
+an edited ``config.yaml`` is refused, and so is a dataset or trace file whose bytes changed,
+unless ``allow_data_change`` (``--allow-dataset-change``) says to go on with the new data.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import numpy as np
 import npcskills
 from npcskills import rundir
 from npcskills.errors import Diverged, Interrupted, UserError
-from npcskills.fileio import finite_for_json
+from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train.config import TrainConfig, load_config, to_dict
 
 __all__ = ["Diverged", "Interrupted", "RunResult", "skills_table", "train"]
@@ -67,44 +73,62 @@ def train(
     out: Path | None = None,
     resume: Path | None = None,
     quiet: bool = False,
+    allow_data_change: bool = False,
 ) -> RunResult:
     """Start (or resume) a run and train it to the end."""
     if resume is not None:
         run_dir = resume
-        config = rundir.read_config(run_dir)
-        saved = run_dir / rundir.CONFIG
-        if config_path is not None or overrides:
-            asked = (
-                load_config(config_path, overrides)
-                if config_path
-                else load_config(saved, overrides)
-            )
-            if to_dict(asked) != to_dict(config):
-                diff = _first_difference(to_dict(config), to_dict(asked))
-                raise UserError(
-                    f"--resume {run_dir}: the config differs from the run's at '{diff}'"
+        if not run_dir.is_dir():
+            raise UserError(f"{run_dir}: no such run directory")
+        with rundir.RunLock(run_dir) as lock:
+            config = rundir.read_config(run_dir)
+            saved = run_dir / rundir.CONFIG
+            if config_path is not None or overrides:
+                asked = (
+                    load_config(config_path, overrides)
+                    if config_path
+                    else load_config(saved, overrides)
                 )
-        if rundir.is_completed(run_dir):
-            raise UserError(f"{run_dir}: this run is already completed")
-        if not rundir.checkpoint_path(run_dir).is_file():
-            raise UserError(f"{run_dir}: no checkpoint to resume from")
-    else:
-        if config_path is None:
-            raise UserError("give a CONFIG file (or --resume RUN_DIR)")
-        config = load_config(config_path, overrides)
-        run_dir = out if out is not None else default_run_dir(config)
-        if rundir.has_run(run_dir):
+                if to_dict(asked) != to_dict(config):
+                    diff = _first_difference(to_dict(config), to_dict(asked))
+                    raise UserError(
+                        f"--resume {run_dir}: the config differs from the run's at '{diff}'"
+                    )
+            if rundir.is_completed(run_dir):
+                raise UserError(f"{run_dir}: this run is already completed")
+            if not rundir.checkpoint_path(run_dir).is_file():
+                raise UserError(
+                    f"{run_dir}: no checkpoint to resume from (training stopped before its "
+                    f"first one); start it over with the command that started it, "
+                    f"npcskills train CONFIG --out {run_dir}"
+                )
+            return _train_in(run_dir, config, True, quiet, lock, allow_data_change)
+    if config_path is None:
+        raise UserError("give a CONFIG file (or --resume RUN_DIR)")
+    config = load_config(config_path, overrides)
+    run_dir = out if out is not None else default_run_dir(config)
+    if rundir.has_run(run_dir):
+        raise UserError(
+            f"{run_dir}: already holds a run; use --resume {run_dir} or another --out"
+        )
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(
+            f"{run_dir}: cannot create the run directory ({exc.strerror})"
+        ) from None
+    with rundir.RunLock(run_dir) as lock:
+        if rundir.has_run(run_dir):  # another process got there first and is done
             raise UserError(
                 f"{run_dir}: already holds a run; use --resume {run_dir} or another --out"
             )
-        try:
-            run_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(
-                f"{run_dir}: cannot create the run directory ({exc.strerror})"
-            ) from None
+        over = rundir.has_config(run_dir)
         rundir.write_config(run_dir, config)
-    return _train_in(run_dir, config, resume is not None, quiet)
+        if over:
+            _Log(rundir.log_path(run_dir), quiet=True)(
+                "starting over: the earlier start stopped before its first checkpoint"
+            )
+        return _train_in(run_dir, config, False, quiet, lock, allow_data_change)
 
 
 def _first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str:
@@ -116,9 +140,69 @@ def _first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") ->
     return prefix.rstrip(".")
 
 
-def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -> RunResult:
+def _check_resume(
+    run_dir: Path, config: TrainConfig, checkpoint: rundir.Checkpoint
+) -> None:
+    """The config the run started with is the one in config.yaml (before data is loaded)."""
+    then = checkpoint.started.get("config")
+    if then is not None and then != to_dict(config):
+        key = _first_difference(then, to_dict(config)) or _first_difference(to_dict(config), then)
+        raise UserError(
+            f"{run_dir / rundir.CONFIG}: edited since the run started: '{key}' is "
+            f"{_at(to_dict(config), key)!r:.60} there, {_at(then, key)!r:.60} in "
+            f"{rundir.CHECKPOINT}; a resume trains the run that was started (put it back, or "
+            "start a new run)"
+        )
+
+
+def _at(tree: dict[str, Any], dotted: str) -> Any:
+    for part in dotted.split("."):
+        tree = tree.get(part) if isinstance(tree, dict) else None  # type: ignore[assignment]
+    return tree
+
+
+def _inputs(data: Any) -> dict[str, str]:
+    """The files a run trains on and their sha256, as the checkpoint and summary keep them."""
+    return {
+        "dataset": str(Path(data.dataset_path).resolve()),
+        "dataset_sha256": data.data_sha256,
+        "traces": str(Path(data.traces_path).resolve()),
+        "traces_sha256": file_sha256(data.traces_path),
+    }
+
+
+def _check_inputs(
+    then: dict[str, Any], now: dict[str, str], allow_change: bool, log: _Log
+) -> None:
+    """Refuse (or, allowed, log) a dataset or trace file whose bytes changed since the start."""
+    for kind in ("dataset", "traces"):
+        old, new = then.get(f"{kind}_sha256"), now[f"{kind}_sha256"]
+        if old is None or old == new:
+            continue
+        line = (f"{now[kind]}: the {kind} changed since the run started (sha256 {old} then, "
+                f"{new} now)")
+        if not allow_change:
+            raise UserError(f"{line}; resume with --allow-dataset-change to go on with the new "
+                            "data")
+        log(f"{line}; going on with the new data (--allow-dataset-change)", warn=True)
+
+
+def _train_in(
+    run_dir: Path,
+    config: TrainConfig,
+    resuming: bool,
+    quiet: bool,
+    lock: rundir.RunLock,
+    allow_data_change: bool = False,
+) -> RunResult:
     log = _Log(rundir.log_path(run_dir), quiet)
+    if lock.stale_pid is not None:
+        log(f"took over {rundir.LOCK} from process {lock.stale_pid}, which is no longer running",
+            echo=False)
     started = time.perf_counter()
+    resumed = rundir.load_checkpoint(run_dir) if resuming else None
+    if resumed is not None:
+        _check_resume(run_dir, config, resumed)
     _setup_torch(config)
     from tqdm import tqdm
 
@@ -130,6 +214,9 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
     data = prepare(config, notes, progress=not quiet)
     for note in notes:
         log(note)
+    inputs = _inputs(data)
+    if resumed is not None:
+        _check_inputs(resumed.started, inputs, allow_data_change, log)
     log(f"config: {json.dumps(to_dict(config), sort_keys=True)}")
     log(
         f"data: {data.dataset.size} offline transitions in {data.dataset.num_episodes} episodes, "
@@ -139,15 +226,21 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
     trainer = SkillTrainer(config, data)
     checkpoint = rundir.checkpoint_path(run_dir)
     previous_seconds = 0.0
-    if resuming:
-        state, previous_seconds = rundir.load_checkpoint(run_dir)
-        trainer.load_state_dict(state)
+    if resumed is not None:
+        try:
+            trainer.load_state_dict(resumed.trainer)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            detail = " ".join(str(exc).split())[:200]
+            raise UserError(f"{checkpoint}: the trainer state does not fit this run "
+                            f"({type(exc).__name__}: {detail})") from None
+        previous_seconds = resumed.wall_seconds
         log(f"resumed from {checkpoint} at phase {trainer.phase}, iteration {trainer.iteration}")
+    begun = {"config": to_dict(config), **inputs}
     warned = {"coverage": False}
 
     def save() -> None:
         wall = previous_seconds + time.perf_counter() - started
-        rundir.save_checkpoint(run_dir, trainer.state_dict(), wall)
+        rundir.save_checkpoint(run_dir, rundir.Checkpoint(trainer.state_dict(), wall, begun))
         rundir.write_metrics(run_dir, trainer.history)
 
     # On a terminal a bar; redirected, one line per phase end and outer iteration instead
@@ -342,9 +435,7 @@ def build_summary(
         # constraint slack at the diversity optimum (docs/method.md, "Choosing epsilon").
         "offline_kl_to_expert": float(-trainer.log_eta_expert.mean()),
         "data": {
-            "dataset": str(data.dataset_path),
-            "traces": str(data.traces_path),
-            "dataset_sha256": data.data_sha256,
+            **_inputs(data),
             "transitions": data.dataset.size,
             "expert_states": int(len(data.traces.observations)),
         },

@@ -578,6 +578,16 @@ class SkillTrainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`'s output. The position is checked first: an unknown
+        phase would otherwise make :meth:`run` loop forever without a step; a tampered
+        tensor raises ``RuntimeError``/``KeyError``/``TypeError`` (the caller names the file)."""
+        phase, step, iteration = state["phase"], state["step"], state["iteration"]
+        if phase not in (*self.algorithm.phases, "done"):
+            raise ValueError(f"phase {phase!r:.40} is not one of {self.config.algorithm}'s: "
+                             f"{', '.join(self.algorithm.phases)}, done")
+        for name, value in (("step", step), ("iteration", iteration)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} is {value!r:.40}, expected a count")
         for k, m in self.modules.items():
             m.load_state_dict(state["modules"][k])
         for k, o in self.optimizers.items():
