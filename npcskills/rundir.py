@@ -542,8 +542,10 @@ class RunLock:
         self.stale_pid: int | None = None  # the dead holder whose lock was taken over
 
     def acquire(self) -> RunLock:
-        import fcntl
-
+        try:
+            import fcntl
+        except ImportError:  # Windows: no flock, no lock (docs/training.md)
+            return self
         while True:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)

@@ -277,6 +277,13 @@ def then(
     return mutate
 
 
+def policies_field(key: str, value: Any, expected: str) -> Case:
+    """``policies.pt``'s ``key`` set to ``value``: export names the field and the type."""
+    return Case(f"export: policies {key} is {value!r}",
+                then(lambda r: edit_policies(r, key, value), export_args),
+                2, ("policies.pt", f"'{key}'", expected))
+
+
 CASES = [
     # -- security: the report carries nothing unescaped, and nothing from outside its run
     Case("report: summary skills is a script",
@@ -343,24 +350,12 @@ CASES = [
     Case("eval: summary.json is a list",
          then(lambda r: (r / rundir.SUMMARY).write_text("[1, 2]"),
               lambda r: ["eval", str(r)]), 2, ("summary.json", "expected a JSON object")),
-    Case("export: policies skills is 3.7",
-         then(lambda r: edit_policies(r, "skills", 3.7), export_args),
-         2, ("policies.pt", "'skills'", "expected a count")),
-    Case("export: policies skills is text",
-         then(lambda r: edit_policies(r, "skills", "three"), export_args),
-         2, ("policies.pt", "'skills'", "expected a count")),
-    Case("export: policies hidden is an int",
-         then(lambda r: edit_policies(r, "hidden", 32), export_args),
-         2, ("policies.pt", "'hidden'", "expected a list of layer sizes")),
-    Case("export: policies observation_names is a string",
-         then(lambda r: edit_policies(r, "observation_names", "xy"), export_args),
-         2, ("policies.pt", "'observation_names'", "expected a list of names")),
-    Case("export: policies obs_mean is a list",
-         then(lambda r: edit_policies(r, "obs_mean", [0.0, 1.0]), export_args),
-         2, ("policies.pt", "'obs_mean'", "expected a tensor")),
-    Case("export: policies weights are a list",
-         then(lambda r: edit_policies(r, "policies", [1, 2]), export_args),
-         2, ("policies.pt", "'policies'", "expected a dict of tensors")),
+    policies_field("skills", 3.7, "expected a count"),
+    policies_field("skills", "three", "expected a count"),
+    policies_field("hidden", 32, "expected a list of layer sizes"),
+    policies_field("observation_names", "xy", "expected a list of names"),
+    policies_field("obs_mean", [0.0, 1.0], "expected a tensor"),
+    policies_field("policies", [1, 2], "expected a dict of tensors"),
     Case("export: policies.pt holds a pickled object", pickled_policies,
          2, ("policies.pt", "pickled Python objects")),
     Case("export: policies.pt truncated", then(truncate(rundir.POLICIES), export_args),
