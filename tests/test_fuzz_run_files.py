@@ -633,9 +633,10 @@ ULIMIT_CASES = [
     # (name, args from the copy, limit in kB, file that must be as before or absent)
     ("train", lambda r, m: ["train", str(m["config"]), "--out", str(r / "new"), "--quiet"], 60,
      None),
+    # the godot files (~3 kB each) fit under 4 kB, its manifest (~6 kB) does not: midway
     ("export over an earlier export", lambda r, m: [
         "export", "--format", "onnx", "--run", str(r), "--out", str(r / "onnx"), "--flavor",
-        "godot", "--bundle"], 6, "onnx"),
+        "godot"], 4, "onnx"),
     ("collect", lambda r, m: ["collect", "runner", "-o", str(r / "d.npz"), "--episodes", "20",
                               "--quiet"], 40, None),
     ("eval", lambda r, m: ["eval", str(r), "--episodes", "2"], 40, "eval"),
