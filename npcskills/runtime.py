@@ -195,7 +195,7 @@ class SkillPolicy:
             got = x.shape[-1] if x.ndim in (1, 2) else f"shape {tuple(np.shape(obs))}"
             raise UserError(f"{self.path}: observations have {got} features; this model takes "
                             f"{self.obs_dim} ({', '.join(self.observation_names)})")
-        if not np.isfinite(x).all():  # ~1 us for one row: cheap beside the ~25 us call
+        if not np.isfinite(x).all():  # cost: benchmarks/runtime_nonfinite_check.py
             self._nonfinite_observations(x)
         rows = 1 if single else x.shape[0]
         index = None
