@@ -129,9 +129,19 @@ class TrotController:
             stride=params.stride * (1.0 + params.param_noise * u[1]),
             frequency=params.frequency * (1.0 + params.frequency_noise * u[2]),
         )
-        self.params = p
         self._rng = rng
         self._dt = env.control_dt
+        self._steps = 0
+        self._yaw = 0.0
+        self.yaw_target = 0.0
+        """Heading held (rad, + = left); 0 is the start heading. ``npcskills record`` turns it."""
+        self._noise = np.empty((0, 12), dtype=np.float32)
+        self.retune(p)
+
+    def retune(self, p: TrotParams) -> None:
+        """Take the gait ``p`` from the next step on, in phase (``npcskills record`` steers a
+        trot live this way); the tables are rebuilt, the step count and heading kept."""
+        self.params = p
         table = gait_table(p)
         # Action change per unit of steer (left legs longer, right shorter: turn right).
         eps = 0.05
@@ -141,9 +151,6 @@ class TrotController:
         self._stand = gait_table(replace(p, stride=0.0, lift=0.0), n=1)[0].astype(np.float32)
         self._cycles_per_step = p.frequency * self._dt
         self._ramp_steps = max(1, round(p.ramp_time / self._dt))
-        self._steps = 0
-        self._yaw = 0.0
-        self._noise = np.empty((0, 12), dtype=np.float32)
         # The per-step noise is truncated at 3 sigma, so |action| has a known bound (the
         # start-up ramp blends gait and standing pose, so stays within the larger of theirs);
         # when the bound is within [-1, 1] (every gait here) act() can skip clipping.
@@ -157,7 +164,7 @@ class TrotController:
         self._steps = k + 1
         # Heading: integrate the yaw rate (level-torso approximation) and steer against it.
         self._yaw += float(obs[_YAW_RATE_INDEX]) * self._dt
-        steer = min(max(self.params.heading_gain * self._yaw, -0.5), 0.5)
+        steer = min(max(self.params.heading_gain * (self._yaw - self.yaw_target), -0.5), 0.5)
         i = int(k * self._cycles_per_step * _TABLE_SIZE) % _TABLE_SIZE
         # float32 throughout and few ufunc calls: each numpy call on a 12-vector costs about
         # a microsecond, most of it call overhead.

@@ -45,4 +45,16 @@ def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
     """Write ``arrays`` plus ``metadata`` (as JSON) to ``path``, atomically, compressed."""
     payload: dict[str, Any] = dict(arrays, metadata=np.array(json.dumps(metadata, sort_keys=True)))
-    atomic_write_with(path, lambda f: np.savez_compressed(f, **payload))
+    atomic_write_with(path, lambda f: _savez_deterministic(f, payload))
+
+
+def _savez_deterministic(file: Any, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with a fixed member timestamp: numpy stamps each member with
+    the current time, so the same arrays written twice differ in bytes; a replayed
+    recording (``npcskills record --inputs``) must give the very same file."""
+    with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as z:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with z.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
