@@ -37,10 +37,11 @@ BEHAVIOUR = "human"
 PAD_DEADZONE = 0.15
 PAD_DISCARD, PAD_CLOSE, PAD_FINISH = 1, 6, 7  # B, Back, Start on an Xbox-layout pad
 WIDTH = 640
+LINE = 18  # px per text line
 DRAW_HZ = 25.0
 """Frames drawn per second at most: the walker and the quadruped step at 50 Hz, and a MuJoCo
 frame alone took about 80 ms here (2 shared cores), so every other step is drawn."""
-HUD_HEIGHT = 118
+STATUS_LINES = 3
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,7 @@ class Window:
             pygame.display.init()
             pygame.font.init()
             pygame.joystick.init()
-            self._screen = pygame.display.set_mode((WIDTH, 480 + HUD_HEIGHT))
+            self._screen = pygame.display.set_mode((WIDTH, 480))
         except pygame.error as exc:
             raise UserError(
                 f"npcskills record: cannot open a window ({exc}); replay a session headless "
@@ -252,6 +253,7 @@ class Window:
         pygame.display.set_caption(f"npcskills record {character}")
         self._font = pygame.font.Font(None, 22)
         self._keys = key_help(axes)
+        self._hud = 12 + LINE * (STATUS_LINES + len(self._keys))
         self._sized = False
 
     def draw(self, frame: np.ndarray, lines: list[str]) -> None:
@@ -259,7 +261,7 @@ class Window:
         h, w = frame.shape[:2]
         height = round(h * WIDTH / w)
         if not self._sized:  # the first frame fixes the window's size
-            self._screen = pg.display.set_mode((WIDTH, height + HUD_HEIGHT))
+            self._screen = pg.display.set_mode((WIDTH, height + self._hud))
             self._sized = True
         image = pg.image.frombuffer(np.ascontiguousarray(frame).tobytes(), (w, h), "RGB")
         self._screen.fill((30, 30, 34))
@@ -268,7 +270,7 @@ class Window:
         for i, text in enumerate([*lines, *self._keys]):
             color = (250, 250, 250) if i < len(lines) else (170, 190, 210)
             self._screen.blit(self._font.render(text, True, color), (10, y))
-            y += 18
+            y += LINE
         pg.display.flip()
 
 

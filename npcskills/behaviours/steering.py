@@ -103,7 +103,7 @@ class WalkerSteering:
         Axis("lift", "higher / lower steps", ("left", "a"), ("right", "d"), 0, 1.0),
     )
     stride_range = 0.4  # relative change of the stride at full speed axis
-    height_range = 0.06  # m
+    height_range = 0.04  # m: 0.51 m at full axis, the "tall" style; legs reach 0.52 m
     lift_range = 0.6  # relative
 
     def start(self, env: CharacterEnv, rng: np.random.Generator) -> None:
