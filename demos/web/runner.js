@@ -74,18 +74,19 @@ class RunnerSim {
     return this.observation();
   }
 
-  // A crude stand-in for the walls (see the header): stop at the wall, bounce at 0.2.
+  // A stand-in for the walls (see the header): stop at the wall and bounce with restitution
+  // 0.04 (Chipmunk multiplies the two shapes' elasticities, 0.2 x 0.2); friction is left out.
   wall() {
     const r = RUNNER.bodyRadius + 0.05; // wall segments are 0.05 m thick
     const [w, h] = RUNNER.arenaSize;
     if (this.x < r || this.x > w - r) {
       this.x = Math.min(w - r, Math.max(r, this.x));
-      this.vx *= -0.2;
+      this.vx *= -0.04;
       this.touchedWall = true;
     }
     if (this.y < r || this.y > h - r) {
       this.y = Math.min(h - r, Math.max(r, this.y));
-      this.vy *= -0.2;
+      this.vy *= -0.04;
       this.touchedWall = true;
     }
   }
