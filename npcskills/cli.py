@@ -17,7 +17,7 @@ from npcskills import __version__
 from npcskills.errors import NpcskillsError, UserError
 from npcskills.flavors import FLAVORS
 
-ORDER_OF_WORK = "Order of work: init -> collect/record -> train -> eval -> report -> export -> demo"
+ORDER_OF_WORK = "Order of work: init -> collect -> train -> eval -> report -> export -> demo"
 
 
 class _InOrderOfWork(click.Group):
@@ -134,45 +134,6 @@ def collect_command(
         dataset.save(out)
     click.echo(summary.line())
     click.echo(f"wrote {out}")
-
-
-@cli.command("record")
-@click.argument("character")
-@click.option(
-    "-o",
-    "--out",
-    "out",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Expert traces to write (.csv or .npz); the input log goes beside (NAME.inputs.json).",
-)
-@click.option("--episodes", type=int, help="Episodes to keep (default 5; a replay: the log's).")
-@click.option("--seed", type=int, help="Session seed (default 0; a replay: the log's).")
-@click.option(
-    "--inputs",
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Replay this input log headless instead of opening a window.",
-)
-def record_command(
-    character: str, out: Path, episodes: int | None, seed: int | None, inputs: Path | None
-) -> None:
-    """Play CHARACTER in a window (keyboard or gamepad) and write the states as traces.
-
-    \b
-    Example: npcskills record runner -o me.csv --episodes 10
-             npcskills record runner -o again.csv --inputs me.inputs.json
-    """
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")  # the quadruped's frames; before mujoco loads
-    from npcskills.record import record, summary
-
-    session, log = record(character, out, episodes, seed, inputs)
-    click.echo(summary(session))
-    if session.log.episodes:
-        click.echo(f"wrote {out}" + (f" and {log}" if log else ""))
-    else:
-        click.echo("no finished episode; nothing written")
 
 
 @cli.command("train")
@@ -335,6 +296,45 @@ def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: boo
     click.echo(format_table(report))
     if gif is not None:
         click.echo(f"wrote {gif} ({report.gif_bytes} bytes, {report.gif_seconds:.1f} s)")
+
+
+@cli.command("record")
+@click.argument("character")
+@click.option(
+    "-o",
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Expert traces to write (.csv or .npz); the input log goes beside (NAME.inputs.json).",
+)
+@click.option("--episodes", type=int, help="Episodes to keep (default 5; a replay: the log's).")
+@click.option("--seed", type=int, help="Session seed (default 0; a replay: the log's).")
+@click.option(
+    "--inputs",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Replay this input log headless instead of opening a window.",
+)
+def record_command(
+    character: str, out: Path, episodes: int | None, seed: int | None, inputs: Path | None
+) -> None:
+    """Play CHARACTER in a window (keyboard or gamepad) and write the states as traces.
+
+    \b
+    Example: npcskills record runner -o me.csv --episodes 10
+             npcskills record runner -o again.csv --inputs me.inputs.json
+    """
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the quadruped's frames; before mujoco loads
+    from npcskills.record import record, summary
+
+    session, log = record(character, out, episodes, seed, inputs)
+    click.echo(summary(session))
+    if session.log.episodes:
+        click.echo(f"wrote {out}" + (f" and {log}" if log else ""))
+    else:
+        click.echo("no finished episode; nothing written")
 
 
 def main() -> None:
