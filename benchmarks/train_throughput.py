@@ -57,7 +57,7 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
     data = prepare(config, [])
     trainer = SkillTrainer(config, data)
     reward = torch.randn(skills, trainer.n) * 0.1  # [Z, N]; the values do not matter here
-    d, a = trainer.obs.shape[1], trainer.unit_actions.shape[1]
+    d, a = trainer.obs.width, trainer.unit_actions.width
 
     def batched_value() -> None:
         trainer._dual_step("values", trainer.values, reward)
@@ -75,8 +75,8 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
             idx = trainer._indices(1, trainer.n)
             e = dice.advantages(
                 torch.gather(reward[z : z + 1], 1, idx),
-                loop_values[z](trainer.obs[idx])[..., 0],
-                loop_values[z](trainer.next_obs[idx])[..., 0],
+                loop_values[z](trainer.obs.gather(idx))[..., 0],
+                loop_values[z](trainer.next_obs.gather(idx))[..., 0],
                 trainer.not_done[idx],
                 config.gamma,
             )
@@ -91,7 +91,10 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
             idx = trainer._indices(1, trainer.n)
             weights = torch.gather(trainer.log_eta[z : z + 1], 1, idx).exp()
             loss = -(
-                weights * loop_policies[z].log_prob(trainer.obs[idx], trainer.unit_actions[idx])
+                weights
+                * loop_policies[z].log_prob(
+                    trainer.obs.gather(idx), trainer.unit_actions.gather(idx)
+                )
             ).mean()
             policy_opts[z].zero_grad()
             loss.backward()

@@ -94,8 +94,9 @@ def envs_command() -> None:
     "--out",
     "out",
     required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output file: .npz for a dataset; .npz or .csv with --state-only.",
+    type=click.Path(path_type=Path),
+    help="Output: .npz for a dataset, or no suffix for a memory-mapped folder of .npy "
+    "arrays; .npz or .csv with --state-only.",
 )
 @click.option(
     "--behaviour",
@@ -116,6 +117,7 @@ def collect_command(
 
     \b
     Example: npcskills collect runner -o runner-mixed.npz --episodes 200
+    (an OUT without a suffix is written as a memory-mapped folder of .npy arrays)
     """
     from npcskills.data.collect import collect, dataset_to_traces
     from npcskills.envs import character_class
@@ -123,10 +125,13 @@ def collect_command(
 
     character_class(env)
     suffix = out.suffix.lower()
-    allowed = (".npz", ".csv") if state_only else (".npz",)
+    allowed = (".npz", ".csv") if state_only else (".npz", "")
     if suffix not in allowed:
-        raise UserError(f"{out}: the output must end in {' or '.join(allowed)}")
-    ensure_writable(out)
+        raise UserError(
+            f"{out}: the output must end in "
+            + (".npz or .csv" if state_only else ".npz, or have no suffix (a memory-mapped folder)")
+        )
+    ensure_writable(out.parent / f"{out.name}.npz" if suffix == "" else out)
     dataset, summary = collect(env, behaviour, episodes, seed, progress=not quiet)
     if state_only:
         dataset_to_traces(dataset).save(out)
@@ -296,6 +301,11 @@ def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: boo
     click.echo(format_table(report))
     if gif is not None:
         click.echo(f"wrote {gif} ({report.gif_bytes} bytes, {report.gif_seconds:.1f} s)")
+
+
+from npcskills.sweep.command import sweep_command  # noqa: E402  (its own module; Ray is lazy)
+
+cli.add_command(sweep_command)
 
 
 def main() -> None:

@@ -209,9 +209,9 @@ def parity_sample(
     observations: NDArray[np.float32],
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     """Up to :data:`PARITY_ROWS` evenly spaced rows, and the per-feature min and max; (N, D)."""
-    data = observations.astype(np.float32)
+    data = np.asarray(observations, dtype=np.float32)  # no copy of a float32 (mapped) array
     rows = np.unique(np.linspace(0, len(data) - 1, min(len(data), PARITY_ROWS)).astype(int))
-    return data[rows], data.min(axis=0), data.max(axis=0)
+    return np.array(data[rows]), data.min(axis=0), data.max(axis=0)
 
 
 # -- a completed run ------------------------------------------------------------------------

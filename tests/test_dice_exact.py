@@ -307,7 +307,7 @@ def test_doi_phase1_below_unit_imitation_weight_matches_the_exact_optimum(
         skill_steps=0,
         disdain_heads=1,
     )
-    log_q = trainer.skill_log_probs(trainer.obs)[0].double().numpy()  # [N, Z], fixed
+    log_q = torch.cat(list(trainer.skill_log_probs()), dim=1)[0].double().numpy()  # [N, Z]
     log_eta_e = trainer.log_eta_expert[0].double().numpy()
     for z in range(skills):
         r_div = (log_q[:, z] + np.log(skills)) / skills

@@ -328,12 +328,13 @@ def test_policies_follow_their_weighted_data(tmp_path: Path) -> None:
     config = config_from_dict(raw | {"policy_steps": 400})
     trainer = SkillTrainer(config, prepare(config, []))
     assert not trainer.run(should_stop=lambda: trainer.phase == "policy")
-    plus = trainer.unit_actions[:, 0] > 0  # [N]
+    plus = trainer.unit_actions.tensor()[:, 0] > 0  # [N]
     weights = torch.stack([0.1 + 1.8 * plus.float(), 1.9 - 1.8 * plus.float()])  # mean 1
     trainer.log_eta = weights.log()
     assert trainer.run()
     with torch.no_grad():
-        actions = trainer.policies.deterministic(trainer.obs)[..., 0].numpy()  # [2, N], unit
+        obs = trainer.obs.tensor()  # [N, D]
+        actions = trainer.policies.deterministic(obs)[..., 0].numpy()  # [2, N], unit
     expected = np.tanh((0.95 - 0.05) * np.arctanh(0.5))  # tanh of the weighted atanh mean
     np.testing.assert_allclose(actions[0], expected, atol=0.05)
     np.testing.assert_allclose(actions[1], -expected, atol=0.05)

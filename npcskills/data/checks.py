@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -10,10 +10,24 @@ from numpy.typing import NDArray
 
 from npcskills.errors import UserError
 
+CHUNK_ROWS = 1 << 16
+"""Rows per block when a check scans a whole array: a memory-mapped dataset is never read
+into memory at once (docs/data-formats.md, "Memory-mapped folder")."""
+
+
+def row_blocks(n: int, size: int = CHUNK_ROWS) -> Iterator[tuple[int, int]]:
+    """[start, stop) of consecutive blocks covering ``n`` rows."""
+    for start in range(0, n, size):
+        yield start, min(n, start + size)
+
 
 def float_matrix(where: str, field: str, value: Any, columns: Sequence[str]) -> NDArray[np.float32]:
-    """``value`` as a finite float32 matrix with one column per name in ``columns``."""
-    arr = np.asarray(value)
+    """``value`` as a finite float32 matrix with one column per name in ``columns``.
+
+    A memory-mapped array must already be float32 (a conversion would read it all into
+    memory); it is checked block by block and returned as it is."""
+    mapped = isinstance(value, np.memmap)
+    arr = value if mapped else np.asarray(value)
     if arr.dtype.kind not in "fiu":
         raise UserError(f"{where}: field '{field}' must hold numbers, not dtype {arr.dtype}")
     if arr.ndim != 2:
@@ -25,13 +39,26 @@ def float_matrix(where: str, field: str, value: Any, columns: Sequence[str]) -> 
             f"{where}: field '{field}' has {arr.shape[1]} columns but the metadata names "
             f"{len(columns)} features"
         )
-    out = arr.astype(np.float32)
-    bad = ~np.isfinite(out)
-    if bad.any():
-        row, col = (int(i) for i in np.argwhere(bad)[0])
+    if mapped and arr.dtype != np.float32:
+        raise UserError(
+            f"{where}: field '{field}' must be float32 in a memory-mapped dataset, not {arr.dtype}"
+        )
+    out = arr if mapped else arr.astype(np.float32)
+    first: tuple[int, int] | None = None
+    bad_rows = 0
+    for start, stop in row_blocks(len(out)):
+        bad = ~np.isfinite(out[start:stop])
+        if bad.any():
+            rows = bad.any(axis=1)
+            bad_rows += int(rows.sum())
+            if first is None:
+                row, col = (int(i) for i in np.argwhere(bad)[0])
+                first = (start + row, col)
+    if first is not None:
+        row, col = first
         raise UserError(
             f"{where}: field '{field}' row {row} column '{columns[col]}' is {arr[row, col]} "
-            f"({int(bad.any(axis=1).sum())} rows are not finite)"
+            f"({bad_rows} rows are not finite)"
         )
     return out
 

@@ -1,4 +1,5 @@
-"""The offline dataset D_O: transitions from any behaviour, D4RL-style ``.npz``.
+"""The offline dataset D_O: transitions from any behaviour, D4RL-style ``.npz`` or a folder of
+``.npy`` arrays that is memory-mapped (:mod:`npcskills.data.npyfolder`).
 
 Keys (N transitions, D observation features, A actions):
 
@@ -27,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.data import checks
+from npcskills.data.npyfolder import is_npy_folder, read_npy_folder, write_npy_folder
 from npcskills.data.npz import read_npz, write_npz
 from npcskills.errors import UserError
 
@@ -199,13 +201,16 @@ class OfflineDataset:
             if value.shape[0] != n:
                 raise UserError(f"{where}: field '{key}' has {value.shape[0]} rows, expected {n}")
         low, high = np.array(meta.action_low), np.array(meta.action_high)
-        outside = (act < low - 1e-6) | (act > high + 1e-6)
-        if outside.any():
-            row, col = (int(i) for i in np.argwhere(outside)[0])
-            raise UserError(
-                f"{where}: field 'actions' row {row} column '{meta.action_names[col]}' = "
-                f"{act[row, col]:g} is outside [{low[col]:g}, {high[col]:g}]"
-            )
+        for start, stop in checks.row_blocks(n):
+            block = act[start:stop]
+            outside = (block < low - 1e-6) | (block > high + 1e-6)
+            if outside.any():
+                row, col = (int(i) for i in np.argwhere(outside)[0])
+                raise UserError(
+                    f"{where}: field 'actions' row {start + row} column "
+                    f"'{meta.action_names[col]}' = {block[row, col]:g} is outside "
+                    f"[{low[col]:g}, {high[col]:g}]"
+                )
         terminals = checks.flag_vector(where, "terminals", arrays["terminals"], n)
         timeouts = checks.flag_vector(where, "timeouts", arrays["timeouts"], n)
         ends = terminals | timeouts
@@ -221,32 +226,43 @@ class OfflineDataset:
                 )
         else:
             episode_ids = np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
-        same_episode = episode_ids[1:] == episode_ids[:-1]
-        jump = same_episode & ~np.all(np.abs(nxt[:-1] - obs[1:]) <= _CONTINUITY_ATOL, axis=1)
-        if jump.any():
-            row = int(np.flatnonzero(jump)[0])
-            raise UserError(
-                f"{where}: row {row}: next_observations differs from row {row + 1}'s "
-                "observations inside one episode (mark the episode end with terminals/"
-                "timeouts or episode_ids)"
+        same_episode = episode_ids[1:] == episode_ids[:-1]  # (N - 1,)
+        for start, stop in checks.row_blocks(n - 1):
+            apart = ~np.all(
+                np.abs(nxt[start:stop] - obs[start + 1 : stop + 1]) <= _CONTINUITY_ATOL, axis=1
             )
+            jump = same_episode[start:stop] & apart
+            if jump.any():
+                row = start + int(np.flatnonzero(jump)[0])
+                raise UserError(
+                    f"{where}: row {row}: next_observations differs from row {row + 1}'s "
+                    "observations inside one episode (mark the episode end with terminals/"
+                    "timeouts or episode_ids)"
+                )
         return cls(obs, act, nxt, terminals, timeouts, episode_ids, meta)
 
     @classmethod
     def load(cls, path: str | Path) -> OfflineDataset:
-        arrays, metadata = read_npz(path)
+        """An ``.npz`` file (read into memory) or a folder of ``.npy`` arrays (memory-mapped:
+        the checks scan it block by block and the arrays stay on disk)."""
+        if Path(path).is_dir():
+            arrays, metadata = read_npy_folder(path)
+        else:
+            arrays, metadata = read_npz(path)
         return cls.from_arrays(arrays, metadata, where=str(path))
 
     def save(self, path: str | Path) -> None:
-        write_npz(
-            path,
-            {
-                "observations": self.observations,
-                "actions": self.actions,
-                "next_observations": self.next_observations,
-                "terminals": self.terminals,
-                "timeouts": self.timeouts,
-                "episode_ids": self.episode_ids,
-            },
-            self.metadata.to_json(),
-        )
+        """``.npz`` (compressed), or the memory-mappable folder form when ``path`` has no
+        suffix."""
+        arrays = {
+            "observations": self.observations,
+            "actions": self.actions,
+            "next_observations": self.next_observations,
+            "terminals": self.terminals,
+            "timeouts": self.timeouts,
+            "episode_ids": self.episode_ids,
+        }
+        if is_npy_folder(path):
+            write_npy_folder(path, arrays, self.metadata.to_json())
+        else:
+            write_npz(path, arrays, self.metadata.to_json())

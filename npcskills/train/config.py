@@ -28,7 +28,8 @@ class DataConfig:
     """Where the offline dataset D_O and the expert traces D_E come from."""
 
     dataset: str | None = None
-    """Path to an offline dataset (.npz). Null: collect one with ``behaviour``/``episodes``."""
+    """Path to an offline dataset (.npz, or a folder of .npy arrays, which is memory-mapped).
+    Null: collect one with ``behaviour``/``episodes``."""
     traces: str | None = None
     """Path to expert traces (.npz or .csv). Null: collect ``expert_episodes`` of the expert."""
     behaviour: str = "mixed"

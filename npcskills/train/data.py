@@ -18,10 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 import npcskills
+from npcskills.data.checks import row_blocks
 from npcskills.data.dataset import OfflineDataset
+from npcskills.data.npyfolder import dataset_sha256
 from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
-from npcskills.fileio import file_sha256
 from npcskills.train.config import TrainConfig
 
 
@@ -100,7 +101,7 @@ class PreparedData:
     traces: ExpertTraces
     dataset_path: Path
     traces_path: Path
-    data_sha256: str  # sha256 of the dataset file
+    data_sha256: str  # sha256 of the dataset (file, or folder of .npy files)
     obs_mean: NDArray[np.float32]  # (D,)
     obs_std: NDArray[np.float32]  # (D,)
     expert_columns: NDArray[np.int64]  # (|E|,) columns of Pi_E in the observation
@@ -155,9 +156,7 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
     index = {n: i for i, n in enumerate(names)}
     expert_columns = np.array([index[n] for n in expert_features], dtype=np.int64)
     diversity_columns = np.array([index[n] for n in diversity_features], dtype=np.int64)
-    obs = dataset.observations.astype(np.float64)
-    mean = obs.mean(axis=0)
-    std = obs.std(axis=0)
+    mean, std = column_moments(dataset.observations)
     std = np.where(std < 1e-6, 1.0, std)  # a constant feature stays as it is
     expert_raw = traces.columns(list(expert_features)).astype(np.float64)
     expert_states = (expert_raw - mean[expert_columns]) / std[expert_columns]
@@ -166,7 +165,7 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         traces=traces,
         dataset_path=dataset_path,
         traces_path=traces_path,
-        data_sha256=file_sha256(dataset_path),
+        data_sha256=dataset_sha256(dataset_path),
         obs_mean=mean.astype(np.float32),
         obs_std=std.astype(np.float32),
         expert_columns=expert_columns,
@@ -175,3 +174,18 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         expert_features=expert_features,
         diversity_features=diversity_features,
     )
+
+
+def column_moments(x: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-column mean and standard deviation in float64, over row blocks (a memory-mapped
+    dataset is never read whole): two passes, the second over deviations from the mean, which
+    stays as accurate as numpy's one-array ``std``."""
+    n = len(x)
+    total = np.zeros(x.shape[1])
+    for start, stop in row_blocks(n):
+        total += x[start:stop].astype(np.float64).sum(axis=0)
+    mean = total / n
+    squares = np.zeros(x.shape[1])
+    for start, stop in row_blocks(n):
+        squares += ((x[start:stop].astype(np.float64) - mean) ** 2).sum(axis=0)
+    return mean, np.sqrt(squares / n)

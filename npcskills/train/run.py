@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -218,7 +219,10 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
             raise KeyboardInterrupt
         stop["now"] = True
 
-    old_handler = signal.signal(signal.SIGINT, on_sigint)
+    # signal handlers can only be set from the main thread; a sweep's trial runs elsewhere
+    # (a Ray Tune worker thread) and is stopped by Ray instead
+    in_main = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, on_sigint) if in_main else None
     try:
         finished = trainer.run(on_step, on_boundary, lambda: stop["now"])
     except TrainingDiverged as exc:
@@ -231,7 +235,8 @@ def _train_in(run_dir: Path, config: TrainConfig, resuming: bool, quiet: bool) -
         )
         raise Diverged(f"training diverged: {exc}; {last}") from None
     finally:
-        signal.signal(signal.SIGINT, old_handler)
+        if in_main:
+            signal.signal(signal.SIGINT, old_handler)
         bar.close()
     if not finished:
         save()
@@ -276,20 +281,16 @@ def build_summary(
         ess = dice.effective_sample_size(used[:, :n_rows])  # of the rows BC trains on
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
-    styles, expert_means = [], []
-    for z in range(config.skills):
-        styles.append(
-            {
-                name: float(np.mean(eta[z] * raw[:, col]))
-                for name, col in zip(data.diversity_features, data.diversity_columns)
-            }
-        )
-        expert_means.append(
-            {
-                name: float(np.mean(eta[z] * raw[:, col]))
-                for name, col in zip(data.expert_features, data.expert_columns)
-            }
-        )
+    means = weighted_column_means(eta, raw)  # [Z, D]
+    def named(z: int, names: Any, columns: Any) -> dict[str, float]:
+        return {name: float(means[z, col]) for name, col in zip(names, columns)}
+
+    styles = [
+        named(z, data.diversity_features, data.diversity_columns) for z in range(config.skills)
+    ]
+    expert_means = [
+        named(z, data.expert_features, data.expert_columns) for z in range(config.skills)
+    ]
     traces_means = {
         name: float(v)
         for name, v in zip(
@@ -354,6 +355,19 @@ def build_summary(
     }
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
+
+
+def weighted_column_means(
+    eta: np.ndarray, raw: np.ndarray, chunk: int = 1 << 16
+) -> np.ndarray:
+    """mean_N(eta_z * x[:, d]) for every skill and column, [Z, D], over row blocks in float64
+    (``raw`` (N, D) may be a memory map: read once, in order, never whole)."""
+    total = np.zeros((eta.shape[0], raw.shape[1]))
+    for start in range(0, len(raw), chunk):
+        block = np.asarray(raw[start : start + chunk], dtype=np.float64)
+        total += eta[:, start : start + chunk].astype(np.float64) @ block
+    out: np.ndarray = total / len(raw)
+    return out
 
 
 def ratios_of(trainer: Any) -> rundir.Ratios:

@@ -37,7 +37,7 @@ BOUNDS: dict[str, str] = {
     "epsilon": ">= 0",
     "seed": ">= 0",
     "character": "one of runner, walker, quadruped, or null",
-    "data.dataset": "a .npz file (relative to this file's folder) or null",
+    "data.dataset": "a .npz file or a .npy folder (relative to this file's folder) or null",
     "data.traces": "a .npz or .csv file (relative to this file's folder) or null",
     "data.behaviour": "mixed, expert, a style or random (see `npcskills envs`)",
     "data.episodes": ">= 1",

@@ -11,7 +11,7 @@ heads, ``B`` a minibatch, ``D`` observation width, ``E``/``Dv`` expert/diversity
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +25,7 @@ from npcskills.train.algorithms import ALGORITHMS, PHASES
 from npcskills.train.config import TrainConfig
 from npcskills.train.data import PreparedData
 from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
+from npcskills.train.rows import Rows, affine, in_chunks
 
 __all__ = ["PHASES", "SkillTrainer", "StepReport", "TrainingDiverged", "kmeans_labels"]
 
@@ -58,17 +59,19 @@ class SkillTrainer:
         low, high = np.array(meta.action_low), np.array(meta.action_high)
         self.action_center = ((high + low) / 2).astype(np.float32)
         self.action_half = ((high - low) / 2).astype(np.float32)
-        self.obs = torch.from_numpy(data.normalise(ds.observations))  # [N, D]
-        self.next_obs = torch.from_numpy(data.normalise(ds.next_observations))  # [N, D]
-        unit = (ds.actions - self.action_center) / self.action_half
-        self.unit_actions = torch.from_numpy(unit.astype(np.float32))  # [N, A]
+        # The offline data as Rows (npcskills/train/rows.py): gathered per minibatch and read
+        # in chunks for full-dataset passes, never copied whole (the dataset may be mapped).
+        self.obs = Rows(ds.observations, data.normalise)  # [N, D]
+        self.next_obs = Rows(ds.next_observations, data.normalise)  # [N, D]
+        self.unit_actions = Rows(ds.actions, affine(self.action_center, self.action_half))  # [N, A]
+        self.skill_in = self.obs.select(data.diversity_columns)  # [N, Dv], q's input
         self.skill_fit_rows, self.skill_holdout_rows = holdout_split(
             ds.episode_ids, HOLDOUT_SHARE, config.seed
         )  # [N_fit], [N_held]: whole episodes, so neighbouring rows do not leak
         self.initial_index = torch.from_numpy(ds.episode_starts)  # [episodes]
         self.expert_columns = torch.from_numpy(data.expert_columns)
         self.diversity_columns = torch.from_numpy(data.diversity_columns)
-        n, d = self.obs.shape
+        n, d = len(self.obs), self.obs.width
         z, h = config.skills, list(config.hidden)
         self.n = n
         self._absorbing_rows(ds, data)
@@ -76,11 +79,11 @@ class SkillTrainer:
         # one state discriminator per expert-value member: smodice's members are independent
         # SMODICE experts from R_E on (own initialisation and minibatches)
         self.state_disc = EnsembleMLP(self.members, self.expert.shape[1], h, 1)
-        self.expert_value = EnsembleMLP(self.members, self.value_in.shape[1], h, 1)
-        self.values = EnsembleMLP(z, self.value_in.shape[1], h, 1)
+        self.expert_value = EnsembleMLP(self.members, self.value_in.width, h, 1)
+        self.values = EnsembleMLP(z, self.value_in.width, h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
         self.policies = TanhGaussianPolicies(
-            z, d, self.unit_actions.shape[1], config.policy_layers()
+            z, d, self.unit_actions.width, config.policy_layers()
         )
         self.modules: dict[str, nn.Module] = {
             "state_disc": self.state_disc,
@@ -127,29 +130,19 @@ class SkillTrainer:
         self.absorbing = count
         self.rows = n + (1 if count else 0)
         expert = torch.from_numpy(data.expert_states)  # [T, E]
-        own = self.obs[:, self.expert_columns]  # [N, E]
+        own = self.obs.select(data.expert_columns)  # [N, E]
         if not count:
             self.value_in, self.value_next_in = self.obs, self.next_obs  # [N, D]
             self.not_done = (~terminals).float()  # [N]
             self.disc_in, self.expert = own, expert  # [N, E], [T, E]
             self.log_count: Tensor | None = None
             return
-
-        def flagged(x: Tensor, flag: float) -> Tensor:
-            return torch.cat([x, torch.full((len(x), 1), flag)], dim=1)
-
-        d, e = self.obs.shape[1], own.shape[1]
-        absorbing = torch.zeros(1, d + 1)
-        absorbing[0, d] = 1.0  # features 0, flag 1: [1, D + 1]
-        self.value_in = torch.cat([flagged(self.obs, 0.0), absorbing])  # [R, D + 1]
-        nxt = torch.cat([flagged(self.next_obs, 0.0), absorbing])  # [R, D + 1]
-        nxt[:n][terminals] = absorbing  # a terminal transition enters s_abs
-        self.value_next_in = nxt
+        self.value_in = self.obs.with_absorbing()  # [R, D + 1], features 0 and flag 1 last
+        # a terminal transition enters s_abs
+        self.value_next_in = self.next_obs.with_absorbing(redirect=ds.terminals)  # [R, D + 1]
         self.not_done = torch.ones(self.rows)  # [R]: s_abs bootstraps, terminals lead into it
-        absorbing_e = torch.zeros(1, e + 1)
-        absorbing_e[0, e] = 1.0
-        self.disc_in = torch.cat([flagged(own, 0.0), absorbing_e])  # [R, E + 1]
-        self.expert = flagged(expert, 0.0)  # [T, E + 1]
+        self.disc_in = own.with_absorbing()  # [R, E + 1]
+        self.expert = torch.cat([expert, torch.zeros(len(expert), 1)], dim=1)  # [T, E + 1]
         log_count = torch.zeros(self.rows)
         log_count[n] = math.log(count)
         self.log_count = log_count  # [R]
@@ -262,7 +255,7 @@ class SkillTrainer:
 
     def _initial_states(self, members: int) -> Tensor:
         pick = self._indices(members, len(self.initial_index))
-        return self.value_in[self.initial_index[pick]]  # [members, B0, D]
+        return self.value_in.gather(self.initial_index[pick])  # [members, B0, D]
 
     def _virtual_rows(self, members: int) -> tuple[Tensor, Tensor | None]:
         """[members, B] rows of the value data, drawn uniformly over the rows they stand for
@@ -288,7 +281,7 @@ class SkillTrainer:
     def _discriminator_step(self) -> float:
         b, m = self.config.batch_size, self.members
         expert = self.expert[torch.randint(len(self.expert), (m, b), generator=self.generator)]
-        offline = self.disc_in[self._draw_virtual(m, b)]  # [M, B, E]
+        offline = self.disc_in.gather(self._draw_virtual(m, b))  # [M, B, E]
         bce = (
             F.softplus(-self._disc_logits(expert)).mean(dim=1)
             + F.softplus(self._disc_logits(offline)).mean(dim=1)
@@ -302,10 +295,9 @@ class SkillTrainer:
         return float(loss.detach()) / m
 
     @torch.no_grad()
-    def _chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
+    def _chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor | Rows) -> Tensor:
         """fn over the rows of x in chunks, concatenated along the last dim's predecessor."""
-        size = self.config.chunk_size
-        parts = [fn(x[i : i + size]) for i in range(0, len(x), size)]
+        parts = [fn(chunk) for chunk in in_chunks(x, self.config.chunk_size)]
         return torch.cat(parts, dim=-1)
 
     @torch.no_grad()
@@ -330,8 +322,8 @@ class SkillTrainer:
         idx, log_count = self._virtual_rows(members)  # [members, B]
         e = dice.advantages(
             torch.gather(reward, 1, idx),
-            self._values_of(module, self.value_in[idx]),
-            self._values_of(module, self.value_next_in[idx]),
+            self._values_of(module, self.value_in.gather(idx)),
+            self._values_of(module, self.value_next_in.gather(idx)),
             self.not_done[idx],
             self.config.gamma,
         )
@@ -395,28 +387,25 @@ class SkillTrainer:
         return torch.full_like(self.mu, fixed)
 
     @torch.no_grad()
-    def skill_log_probs(self, states: Tensor) -> Tensor:
-        """log q(z | Pi_D(s)) of every head, [K, N, Z], for normalised full states."""
-        return self._chunked_heads(states[:, self.diversity_columns])
-
-    def _chunked_heads(self, x: Tensor) -> Tensor:
-        size = self.config.chunk_size
-        parts = [
-            F.log_softmax(self.skill_disc(x[i : i + size]), dim=-1) for i in range(0, len(x), size)
-        ]
-        return torch.cat(parts, dim=1)
+    def skill_log_probs(self, rows: Tensor | None = None) -> Iterator[Tensor]:
+        """log q(z | Pi_D(s)) of every head, [K, C, Z] per chunk of C offline rows (all of
+        them in order, or ``rows``): never [K, N, Z] at once."""
+        for x in self.skill_in.chunks(self.config.chunk_size, rows):
+            yield F.log_softmax(self.skill_disc(x), dim=-1)
 
     @torch.no_grad()
     def phase1_reward(self) -> Tensor:
         """R_z(s, a) for every skill and sample, [Z, R] (q and mu are fixed in Phase 1).
         The absorbing state has no diversity features: its r_div is 0 (q uniform)."""
         z = self.config.skills
-        log_q_heads = self.skill_log_probs(self.obs)  # [K, N, Z]
-        log_q = torch.logsumexp(log_q_heads, dim=0) - math.log(log_q_heads.shape[0])  # mean q
-        r_div = dice.diversity_reward(log_q, z).T  # [Z, N]
-        if self.config.disdain_beta > 0 and log_q_heads.shape[0] > 1:
-            r_div = r_div + self.config.disdain_beta * dice.disdain_bonus(log_q_heads)
-        r_div = F.pad(r_div, (0, self.rows - self.n))  # [Z, R]
+        parts = []
+        for log_q_heads in self.skill_log_probs():  # [K, C, Z]
+            log_q = torch.logsumexp(log_q_heads, dim=0) - math.log(log_q_heads.shape[0])  # mean q
+            r_div = dice.diversity_reward(log_q, z).T  # [Z, C]
+            if self.config.disdain_beta > 0 and log_q_heads.shape[0] > 1:
+                r_div = r_div + self.config.disdain_beta * dice.disdain_bonus(log_q_heads)
+            parts.append(r_div)
+        r_div = F.pad(torch.cat(parts, dim=1), (0, self.rows - self.n))  # [Z, R]
         w = self.imitation_weights()[:, None]  # [Z, 1]
         # The Lagrangian of Phase 3, (1 - w) E[r_div] + w (epsilon - KL(d_z || d_E)), is
         # (1 - w) E[r_div] + w E[log eta_E] - w KL(d_z || d_O): the KL to d_O carries the
@@ -451,14 +440,15 @@ class SkillTrainer:
         """
         if self.skill_labels is None:
             self.skill_labels = kmeans_labels(
-                self.obs[:, self.diversity_columns],
+                self.skill_in,
                 self.config.skills,
                 self.generator,
                 weights=self.weight_log_ratios(self.log_eta_expert[0])[self.skill_fit_rows].exp(),
                 rows=self.skill_fit_rows,
+                chunk=self.config.chunk_size,
             )
         idx = self._fit_rows()  # [B]
-        logits = self.skill_disc(self.obs[idx][:, self.diversity_columns])  # [K, B, Z]
+        logits = self.skill_disc(self.skill_in.gather(idx))  # [K, B, Z]
         labels = self.skill_labels[idx].expand(logits.shape[0], -1)  # [K, B]
         loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1))
         self._apply("skill_disc", loss)
@@ -466,7 +456,7 @@ class SkillTrainer:
 
     def _skill_step(self) -> float:
         idx = self._fit_rows()  # [B]
-        log_q = F.log_softmax(self.skill_disc(self.obs[idx][:, self.diversity_columns]), dim=-1)
+        log_q = F.log_softmax(self.skill_disc(self.skill_in.gather(idx)), dim=-1)
         weights = self.weight_log_ratios(self.log_eta[:, idx]).exp().T  # [B, Z], constants
         loss = -(weights[None] * log_q).mean(dim=1).mean()  # mean over heads and 1/|Z| * sum_z
         self._apply("skill_disc", loss)
@@ -533,8 +523,9 @@ class SkillTrainer:
         rows = self.skill_holdout_rows if rows is None else rows
         if len(rows) == 0:
             return math.nan
-        heads = self.skill_log_probs(self.obs[rows])  # [K, H, Z]
-        guess = torch.logsumexp(heads, dim=0).argmax(dim=-1)  # [H]
+        guess = torch.cat(
+            [torch.logsumexp(heads, dim=0).argmax(dim=-1) for heads in self.skill_log_probs(rows)]
+        )  # [H]
         hit = F.one_hot(guess, self.config.skills).T.float()  # [Z, H]
         eta = self.weight_log_ratios(self.log_eta[:, rows]).exp()  # [Z, H]
         return float(((eta * hit).sum(dim=1) / eta.sum(dim=1).clamp_min(1e-30)).mean())
@@ -544,7 +535,7 @@ class SkillTrainer:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
         weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
-        log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
+        log_prob = self.policies.log_prob(self.obs.gather(idx), self.unit_actions.gather(idx))
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
         return float(loss.detach()) / z
@@ -624,13 +615,14 @@ def holdout_split(episode_ids: Any, share: float, seed: int) -> tuple[Tensor, Te
 
 
 def kmeans_labels(
-    x: Tensor,
+    x: Tensor | Rows,
     k: int,
     generator: torch.Generator,
     weights: Tensor,
     rows: Tensor | None = None,
     iterations: int = 30,
     sample: int = 4096,
+    chunk: int = 16384,
 ) -> Tensor:
     """Lloyd's k-means (k-means++ seeding) on points drawn with probability ``weights`` from
     ``rows`` (default all; weights are per entry of ``rows``), so the partition is one of the
@@ -640,7 +632,7 @@ def kmeans_labels(
         weights / weights.sum(), min(sample, len(population)), replacement=True,
         generator=generator,
     )
-    pts = x[population[pick]]  # [S, Dv]
+    pts = x.gather(population[pick]) if isinstance(x, Rows) else x[population[pick]]  # [S, Dv]
     centers = [pts[int(torch.randint(len(pts), (1,), generator=generator))]]
     for _ in range(1, k):
         d2 = torch.cdist(pts, torch.stack(centers)).min(dim=1).values.pow(2)
@@ -652,4 +644,4 @@ def kmeans_labels(
             members = pts[labels == j]
             if len(members):
                 c[j] = members.mean(dim=0)
-    return torch.cdist(x, c).argmin(dim=1)
+    return torch.cat([torch.cdist(part, c).argmin(dim=1) for part in in_chunks(x, chunk)])
