@@ -131,7 +131,8 @@ def test_the_folder_trains_to_the_same_summary_as_the_npz(
     summaries = []
     for name in ("d.npz", "d"):
         config = tmp_path / f"{name}.yaml"
-        config.write_text(yaml.safe_dump(SMALL | {"data": {"dataset": name, "traces": "traces.npz"}}))
+        data = {"dataset": name, "traces": "traces.npz"}
+        config.write_text(yaml.safe_dump(SMALL | {"data": data}))
         summaries.append(train(config, out=tmp_path / f"run-{name}", quiet=True).summary)
     npz, folder = summaries
     assert folder["data"]["dataset"].endswith("/d") and npz["data"]["dataset"].endswith("d.npz")

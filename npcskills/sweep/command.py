@@ -92,7 +92,7 @@ def summary_table(content: dict[str, Any]) -> str:
     """The trials' table and the recommendation, for the terminal."""
     from npcskills.sweep.page import HEAD, _rows
 
-    rows = [HEAD[:-1]] + [[r[0], r[1].split(":")[0], *r[2:-1]] for r in _rows(content)]
+    rows = [HEAD] + _rows(content)
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in
                        enumerate(zip(r, widths))) for r in rows]

@@ -46,6 +46,7 @@ def _tradeoff_png(content: dict[str, Any]) -> bytes | None:
     keys = sorted({series_key(t) for t in done})
     palette = colors(len(keys))
     positive = all(float(t["epsilon"]) > 0 for t in done)
+    ticks = sorted({float(t["epsilon"]) for t in done})
     for ax, (label, get) in zip(axes.flat, panels):
         for key, color in zip(keys, palette):
             by_eps: dict[float, list[float]] = {}
@@ -65,6 +66,8 @@ def _tradeoff_png(content: dict[str, Any]) -> bytes | None:
         ax.set_xlabel("epsilon")
         if positive:
             ax.set_xscale("log")
+            ax.minorticks_off()
+        ax.set_xticks(ticks, [f"{x:g}" for x in ticks])
         ax.grid(alpha=0.3)
         if "task metric" in label:
             ax.axhline(0.8, color="#b00", ls="--", lw=1)
@@ -88,7 +91,7 @@ def _rows(content: dict[str, Any]) -> list[list[str]]:
         out.append(
             [
                 t["name"],
-                t["status"] + (f": {t['error']}" if t.get("error") else ""),
+                t["status"],
                 _eps(t["epsilon"]),
                 str(t["grid"].get("seed", "")),
                 _num(f.get("ratio_l1_pairwise")),
@@ -99,7 +102,6 @@ def _rows(content: dict[str, Any]) -> list[list[str]]:
                 _num(ev.get("expert_task_metric")),
                 str(sum(ev["falls"])) if ev else "n/a",
                 "n/a" if keeps is None else ("yes" if keeps else "no"),
-                t["run_dir"],
             ]
         )
     return out
@@ -111,7 +113,7 @@ def _eps(value: Any) -> str:
 
 HEAD = [
     "trial", "status", "epsilon", "seed", "ratio L1", "KL max", "SF spread", "identifiability",
-    "worst skill task", "expert task", "falls", "keeps the task", "run directory",
+    "worst skill task", "expert task", "falls", "keeps the task",
 ]
 
 
@@ -136,6 +138,11 @@ def build_page(content: dict[str, Any]) -> str:
                 for q in s["qualifies"]
             ) + "</li>"
         )
+    failed = [t for t in content["trials"] if t.get("error")]
+    errors = (
+        "<ul>" + "".join(f"<li>{esc(t['name'])} failed: {esc(t['error'])}</li>" for t in failed)
+        + "</ul>" if failed else ""
+    )
     counts = content["counts"]
     plan = content["plan"]
     grid = "; ".join(f"{k} = {', '.join(v)}" for k, v in plan["grid"].items()) or "no grid"
@@ -146,11 +153,12 @@ def build_page(content: dict[str, Any]) -> str:
 <h1>Sweep {esc(Path(content["sweep_dir"]).name)}</h1>
 <p class="sub">{esc(plan["config"])}: {esc(grid)}; seeds {esc(", ".join(map(str, plan["seeds"])))};
 {counts["completed"]} completed, {counts["failed"]} failed, {counts["not run"]} not run;
-eval {plan["eval_episodes"]} episodes per skill</p>
+eval {plan["eval_episodes"]} episodes per skill; each trial's run directory is
+runs/&lt;trial&gt;/</p>
 <section id="recommendation"><h2>Recommended epsilon</h2><ul>{"".join(verdicts)}</ul>
 <p>Rule: {esc(content["rule"])}.</p></section>
 <section id="tradeoff"><h2>Diversity against imitation, over epsilon</h2>{plot}</section>
-<section id="trials"><h2>Trials</h2>{_table(HEAD, _rows(content))}</section>
+<section id="trials"><h2>Trials</h2>{_table(HEAD, _rows(content))}{errors}</section>
 </body></html>
 """
 
