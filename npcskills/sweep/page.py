@@ -145,13 +145,15 @@ def build_page(content: dict[str, Any]) -> str:
     )
     counts = content["counts"]
     plan = content["plan"]
+    seeds = ", ".join(map(str, plan["seeds"]))
+    overrides = f" with --set {esc(' '.join(plan['set']))}" if plan["set"] else ""
     grid = "; ".join(f"{k} = {', '.join(v)}" for k, v in plan["grid"].items()) or "no grid"
     return f"""<!doctype html>
 <html><head><meta charset="utf-8">
 <title>npcskills sweep: {esc(Path(content["sweep_dir"]).name)}</title>
 <style>{_STYLE}</style></head><body>
 <h1>Sweep {esc(Path(content["sweep_dir"]).name)}</h1>
-<p class="sub">{esc(plan["config"])}: {esc(grid)}; seeds {esc(", ".join(map(str, plan["seeds"])))};
+<p class="sub">{esc(plan["config"])}{overrides}: {esc(grid)}; seeds {esc(seeds)};
 {counts["completed"]} completed, {counts["failed"]} failed, {counts["not run"]} not run;
 eval {plan["eval_episodes"]} episodes per skill; each trial's run directory is
 runs/&lt;trial&gt;/</p>
