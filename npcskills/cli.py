@@ -17,7 +17,9 @@ from npcskills import __version__
 from npcskills.errors import NpcskillsError, UserError
 from npcskills.flavors import FLAVORS
 
-ORDER_OF_WORK = "Order of work: init -> collect -> train -> eval -> report -> export -> demo"
+ORDER_OF_WORK = (
+    "Order of work: init -> collect -> validate -> train -> eval -> report -> export -> demo"
+)
 
 
 class _InOrderOfWork(click.Group):
@@ -136,6 +138,26 @@ def collect_command(
     click.echo(f"wrote {out}")
 
 
+@cli.command("validate")
+@click.argument("config", required=False, type=click.Path(path_type=Path))
+@click.option("--dataset", type=click.Path(path_type=Path), help="Offline dataset (.npz).")
+@click.option("--traces", type=click.Path(path_type=Path), help="Expert traces (.npz, .csv).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="As for train.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
+def validate_command(
+    config: Path | None, dataset: Path | None, traces: Path | None,
+    overrides: tuple[str, ...], as_json: bool,
+) -> None:
+    """Check CONFIG and its data before a long training (exit 0 clean, 1 warnings, 2 errors).
+
+    \b
+    Example: npcskills validate demo.yaml --traces my_route.csv
+    """
+    from npcskills.validate import run_validate, show
+
+    sys.exit(show(run_validate(config, dataset, traces, overrides), as_json))
+
+
 @cli.command("train")
 @click.argument("config", required=False, type=click.Path(path_type=Path))
 @click.option(
@@ -182,9 +204,11 @@ def train_command(
     result = train(config, overrides, out=out, resume=resume, quiet=quiet,
                    allow_data_change=allow_dataset_change)
     summary = result.summary
+    # a run from a game's own files has no character: name its dataset instead
+    source = summary["env"] or f"the dataset {Path(summary['data']['dataset']).name}"
     click.echo(f"run directory: {result.run_dir}")
     click.echo(
-        f"{summary['algorithm']} on {summary['env']}: {summary['skills']} skills, epsilon "
+        f"{summary['algorithm']} on {source}: {summary['skills']} skills, epsilon "
         f"{summary['epsilon']:g}, ratio L1 pairwise {summary['ratio_l1_pairwise']:.3f}, "
         f"{summary['wall_seconds']:.0f} s"
     )

@@ -96,10 +96,12 @@ def test_installed_console_script_runs() -> None:
 def test_help_gives_the_order_of_work_and_each_command_an_example(run_cli: Run) -> None:
     code, out, _ = run_cli("--help")
     assert code == 0
-    order = "init -> collect -> train -> eval -> report -> export -> demo"
-    assert f"Order of work: {order}" in out
-    listed = [line.split()[0] for line in out.split("Commands:")[1].splitlines()[1:9]]
-    assert listed == ["init", "envs", "collect", "train", "eval", "report", "export", "demo"]
+    order = "init -> collect -> validate -> train -> eval -> report -> export -> demo"
+    assert f"Order of work: {order}" in " ".join(out.split())  # click wraps the epilog
+    listed = [line.split()[0] for line in out.split("Commands:")[1].splitlines()[1:10]]
+    assert listed == [
+        "init", "envs", "collect", "validate", "train", "eval", "report", "export", "demo"
+    ]
     for command in listed:
         code, text, _ = run_cli(command, "--help")
         assert code == 0

@@ -144,7 +144,7 @@ def test_pickled_or_broken_files_are_refused(tmp_path: Path) -> None:
         OfflineDataset.load(pickled)
     broken = tmp_path / "b.npz"
     broken.write_bytes(b"PK\x03\x04 not really a zip")
-    with pytest.raises(UserError, match="not a readable .npz"):
+    with pytest.raises(UserError, match="not an .npz file|not a readable .npz"):
         OfflineDataset.load(broken)
     with pytest.raises(UserError, match="no such file"):
         OfflineDataset.load(tmp_path / "missing.npz")

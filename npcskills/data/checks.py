@@ -80,6 +80,24 @@ def name_list(where: str, field: str, value: Any, expected_len: int | None = Non
     return list(value)
 
 
+def is_number(value: Any) -> bool:
+    """An int or float that is not a bool (JSON and YAML ``true`` load as Python's 1)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+CONTROL_DT_MAX = 3600.0
+
+
+def control_dt(where: str, value: Any, field: str = "metadata.control_dt") -> float:
+    """Seconds between rows: a finite number in (0, 3600] (not a bool, not Infinity)."""
+    if not is_number(value) or not 0 < value <= CONTROL_DT_MAX:
+        raise UserError(
+            f"{where}: field '{field}' must be seconds between rows, a number in "
+            f"(0, {CONTROL_DT_MAX:g}], got {value!r}"
+        )
+    return float(value)
+
+
 def require(where: str, mapping: dict[str, Any], keys: Sequence[str], what: str) -> None:
     missing = [k for k in keys if k not in mapping]
     if missing:

@@ -81,7 +81,7 @@ class DatasetMetadata:
             if (
                 not isinstance(value, list)
                 or len(value) != len(act_names)
-                or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+                or not all(checks.is_number(v) and math.isfinite(v) for v in value)
             ):
                 raise UserError(
                     f"{where}: field 'metadata.{key}' must be {len(act_names)} finite numbers"
@@ -89,14 +89,12 @@ class DatasetMetadata:
             bounds[key] = tuple(float(v) for v in value)
         if any(lo >= hi for lo, hi in zip(bounds["action_low"], bounds["action_high"])):
             raise UserError(f"{where}: metadata.action_low must be below action_high everywhere")
-        dt = raw["control_dt"]
-        if not isinstance(dt, (int, float)) or not dt > 0:
-            raise UserError(f"{where}: field 'metadata.control_dt' must be a positive number")
+        dt = checks.control_dt(where, raw["control_dt"])
         env = raw["env"]
         if env is not None and not isinstance(env, str):
             raise UserError(f"{where}: field 'metadata.env' must be a character name or null")
         seed = raw["seed"]
-        if seed is not None and not isinstance(seed, int):
+        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
             raise UserError(f"{where}: field 'metadata.seed' must be an integer or null")
         return cls(
             env=env,

@@ -21,8 +21,11 @@ from npcskills.fileio import atomic_write_with
 def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The arrays of an ``.npz`` file and its parsed ``metadata`` JSON."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, expected a .npz file")
     if not path.is_file():
         raise UserError(f"{path}: no such file")
+    check_is_zip(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
@@ -40,6 +43,15 @@ def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     if not isinstance(metadata, dict):
         raise UserError(f"{path}: field 'metadata' must be a JSON object")
     return arrays, metadata
+
+
+def check_is_zip(path: Path) -> None:
+    """An ``.npz`` is a zip archive; anything else np.load would take for a pickle, and its
+    message ("pickled data") would mislead."""
+    if not zipfile.is_zipfile(path):
+        raise UserError(
+            f"{path}: not an .npz file (an .npz is a zip archive of arrays; this is not a zip)"
+        )
 
 
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:

@@ -7,12 +7,17 @@ its column names say what it offers, and the imitation constraint can only look 
   string with at least ``observation_names`` (F names); ``env``, ``control_dt``,
   ``behaviour`` and ``seed`` when known.
 - ``.csv``: a header row of feature names, then one row per state; an optional ``episode``
-  column holds integer episode ids (without it the whole file is one episode).
+  column holds integer episode ids (without it the whole file is one episode), an optional
+  ``t`` column the time in seconds, which states the traces' control rate. What
+  spreadsheets write is read as meant: a UTF-8 byte-order mark, blank lines, ``Episode``
+  or ``T`` in any case. A file separated by ``;`` or tabs, or without a header row, is
+  refused with a line that says so.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +32,10 @@ from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text
 
 EPISODE_COLUMN = "episode"
+TIME_COLUMN = "t"
+"""Seconds since the episode began: states the traces' rate, kept as ``control_dt``."""
+RESERVED = (EPISODE_COLUMN, TIME_COLUMN)
+OTHER_SEPARATORS = {";": "';'", "\t": "tabs", "|": "'|'"}
 
 
 @dataclass(frozen=True)
@@ -52,8 +61,11 @@ class ExpertTraces:
         where: str = "traces",
     ) -> ExpertTraces:
         names = checks.name_list(where, "observation_names", list(feature_names))
-        if EPISODE_COLUMN in names:
-            raise UserError(f"{where}: '{EPISODE_COLUMN}' is reserved for episode ids")
+        reserved = [n for n in names if n.lower() in RESERVED]
+        if reserved:
+            raise UserError(
+                f"{where}: '{reserved[0]}' is reserved (episode ids and time in seconds)"
+            )
         obs = checks.float_matrix(where, "observations", observations, names)
         if obs.shape[0] == 0:
             raise UserError(f"{where}: no states (the trace is empty)")
@@ -64,6 +76,8 @@ class ExpertTraces:
         )
         meta = dict(metadata or {})
         meta["observation_names"] = names
+        if meta.get("control_dt") is not None:
+            meta["control_dt"] = checks.control_dt(where, meta["control_dt"])
         traces = cls(obs, ids, tuple(names), meta)
         if meta.get("env") is not None:
             traces.check_features(_character_features(where, meta["env"]), where, meta["env"])
@@ -77,6 +91,42 @@ class ExpertTraces:
                 f"{where}: trace feature '{unknown[0]}' is not a feature of {what} "
                 f"(it has: {', '.join(available)})"
             )
+
+    @property
+    def control_dt(self) -> float | None:
+        """Seconds between states, when the file states it (npz metadata, a CSV's ``t``)."""
+        dt = self.metadata.get("control_dt")
+        return None if dt is None else float(dt)
+
+    def matched_to(
+        self, available: tuple[str, ...], where: str
+    ) -> tuple[ExpertTraces, list[str]]:
+        """These traces with their names spelt as in ``available`` (a case-only difference,
+        ``VX`` for ``vx``, is the same feature) and without the columns ``available`` lacks;
+        also the names of the columns left out (for one warning)."""
+        lower: dict[str, list[str]] = {}
+        for name in available:
+            lower.setdefault(name.lower(), []).append(name)
+        keep: list[int] = []
+        names: list[str] = []
+        unknown: list[str] = []
+        for i, name in enumerate(self.feature_names):
+            same = [name] if name in available else lower.get(name.lower(), [])
+            if len(same) == 1 and same[0] not in names:
+                keep.append(i)
+                names.append(same[0])
+            else:
+                unknown.append(name)
+        if not keep:
+            raise UserError(
+                f"{where}: no trace feature is a feature of the dataset (the traces carry "
+                f"{', '.join(self.feature_names)}; the dataset has {', '.join(available)})"
+            )
+        if keep == list(range(len(self.feature_names))) and tuple(names) == self.feature_names:
+            return self, unknown
+        meta = dict(self.metadata, observation_names=names)
+        matched = ExpertTraces(self.observations[:, keep], self.episode_ids, tuple(names), meta)
+        return matched, unknown
 
     def columns(self, names: list[str] | tuple[str, ...]) -> NDArray[np.float32]:
         """The trace's values of ``names``, in that order, (T, len(names))."""
@@ -137,39 +187,87 @@ def _character_features(where: str, env: str) -> tuple[str, ...]:
 
 
 def _read_csv(path: Path) -> ExpertTraces:
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, expected a .csv file of expert traces")
     if not path.is_file():
         raise UserError(f"{path}: no such file")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: drops a byte-order mark
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read as UTF-8 text ({exc})") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or not any(cell.strip() for cell in rows[0]):
+    numbered = [
+        (line, row)
+        for line, row in enumerate(csv.reader(io.StringIO(text)), start=1)
+        if any(cell.strip() for cell in row)  # blank lines carry nothing
+    ]
+    if not numbered:
         raise UserError(f"{path}: empty file (expected a header row of feature names)")
-    header = [cell.strip() for cell in rows[0]]
-    episode_col = header.index(EPISODE_COLUMN) if EPISODE_COLUMN in header else None
-    names = [h for i, h in enumerate(header) if i != episode_col]
-    values = np.empty((len(rows) - 1, len(header)), dtype=np.float64)
-    for line, row in enumerate(rows[1:], start=2):
+    header_line, raw_header = numbered[0]
+    header = [cell.strip() for cell in raw_header]
+    if len(header) == 1:
+        for sep, said in OTHER_SEPARATORS.items():
+            if sep in header[0]:
+                raise UserError(
+                    f"{path}: line {header_line}: the columns are separated by {said}; "
+                    "expert traces are comma-separated (save the file as CSV with commas)"
+                )
+    if all(_is_float(cell) for cell in header):
+        raise UserError(
+            f"{path}: line {header_line} holds numbers, not a header row: the first line "
+            "must name the columns (e.g. episode,x,y)"
+        )
+    lowered = [h.lower() for h in header]
+    special = {
+        name: lowered.index(name) if lowered.count(name) == 1 else None for name in RESERVED
+    }
+    for name in RESERVED:
+        if lowered.count(name) > 1:
+            raise UserError(f"{path}: line {header_line} names the column '{name}' twice")
+    rows = numbered[1:]
+    values = np.empty((len(rows), len(header)), dtype=np.float64)
+    for i, (line, row) in enumerate(rows):
         if len(row) != len(header):
             raise UserError(
                 f"{path}: line {line} has {len(row)} cells, the header has {len(header)}"
             )
         try:
-            values[line - 2] = [float(cell) for cell in row]
+            values[i] = [float(cell) for cell in row]
         except ValueError:
             bad = next(c for c in row if not _is_float(c))
             raise UserError(f"{path}: line {line}: {bad!r} is not a number") from None
     bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if len(bad_rows):
-        line = int(bad_rows[0]) + 2
+        line = rows[int(bad_rows[0])][0]
         col = int(np.flatnonzero(~np.isfinite(values[bad_rows[0]]))[0])
         raise UserError(f"{path}: line {line} column '{header[col]}' is {values[bad_rows[0], col]}")
-    feature_cols = [i for i in range(len(header)) if i != episode_col]
+    episode_col, time_col = special[EPISODE_COLUMN], special[TIME_COLUMN]
+    feature_cols = [i for i in range(len(header)) if i not in (episode_col, time_col)]
     ids = None if episode_col is None else values[:, episode_col]
-    return ExpertTraces.from_arrays(
-        values[:, feature_cols], names, ids, {"env": None, "source": "csv"}, where=str(path)
+    meta: dict[str, Any] = {"env": None, "source": "csv"}
+    traces = ExpertTraces.from_arrays(
+        values[:, feature_cols], [header[i] for i in feature_cols], ids, meta, where=str(path)
     )
+    if time_col is None:
+        return traces
+    dt = _time_step(path, values[:, time_col], traces.episode_ids, [line for line, _ in rows])
+    return dataclasses.replace(traces, metadata={**traces.metadata, "control_dt": dt})
+
+
+def _time_step(
+    path: Path, t: NDArray[np.float64], episode_ids: NDArray[np.int64], lines: list[int]
+) -> float | None:
+    """The median step of the ``t`` column within episodes (None: no episode has two rows);
+    ``t`` must increase within every episode."""
+    same = episode_ids[1:] == episode_ids[:-1]
+    steps = np.diff(t)[same]
+    back = np.flatnonzero(same & (np.diff(t) <= 0))
+    if len(back):
+        i = int(back[0]) + 1
+        raise UserError(
+            f"{path}: line {lines[i]}: column '{TIME_COLUMN}' must increase within each "
+            f"episode (seconds), got {t[i]:g} after {t[i - 1]:g}"
+        )
+    return float(np.median(steps)) if len(steps) else None
 
 
 def _is_float(cell: str) -> bool:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -218,6 +219,11 @@ def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
 def load_config(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> TrainConfig:
     """Read a YAML config, apply ``--set`` overrides, resolve relative data paths."""
     path = Path(path)
+    problem = path_problem(path)
+    if problem is not None:
+        raise UserError(f"the config path {problem}")
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, expected a config file (.yaml)")
     if not path.is_file():
         raise UserError(f"{path}: no such config file")
     try:
@@ -255,54 +261,197 @@ def dump_yaml(config: TrainConfig) -> str:
     return text
 
 
+# -- bounds -----------------------------------------------------------------------------------
+SEED_MAX = 2**32 - 1
+PATH_MAX_BYTES = 4096  # Linux PATH_MAX
+NAME_MAX_BYTES = 255  # one file or folder name (NAME_MAX on Linux, macOS and Windows)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The values one config key accepts, in words, and why; the one table of them.
+
+    Numeric bounds (``low``/``high``) are enforced by :func:`validate` from this record, for
+    a list key on every item (with at most ``max_items`` items); keys without numbers
+    (choices, names, paths) are checked by the code in :func:`validate` and
+    :func:`check_data_paths` that ``words`` describes. ``npcskills init`` comments every key
+    with ``words``; docs/training.md holds :func:`bounds_markdown` (a test compares them).
+    """
+
+    why: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    null: bool = False
+    max_items: int | None = None
+    text: str | None = None  # the words of a bound that has no numbers
+
+    @property
+    def numeric(self) -> bool:
+        return self.low is not None or self.high is not None
+
+    @property
+    def words(self) -> str:
+        if self.text is not None:
+            return self.text
+        low, high = _number(self.low), _number(self.high)
+        if self.high is None:
+            core = f"{'>' if self.low_open else '>='} {low}"
+        else:
+            left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
+            core = f"in {left}{low}, {high}{right}"
+        if self.max_items is not None:
+            core = f"at most {self.max_items} sizes, each {core}"
+        return core + (", or null" if self.null else "")
+
+    def accepts(self, value: Any) -> bool:
+        """Whether ``value`` (already type-checked) is inside the bound; NaN never is."""
+        if value is None:
+            return self.null
+        if isinstance(value, list):
+            if self.max_items is not None and len(value) > self.max_items:
+                return False
+            return all(self._in_range(v) for v in value)
+        return self._in_range(value)
+
+    def _in_range(self, v: float) -> bool:
+        above = self.low is None or (v > self.low if self.low_open else v >= self.low)
+        below = self.high is None or (v < self.high if self.high_open else v <= self.high)
+        return bool(above and below)
+
+
+def _number(x: float | None) -> str:
+    return str(int(x)) if x is not None and float(x).is_integer() else str(x)
+
+
+_STEPS_WHY = "gradient steps; ten million is days on a CPU, so more is a typo"
+_SEED_WHY = "numpy's and torch's generators take 32-bit seeds (a larger one overflowed torch)"
+_LAYERS_WHY = (
+    "a 4096 x 4096 layer is 16.8 M weights per skill, and [200000, 200000] asked for 160 GB; "
+    "8 layers is a typo guard (the demos use 2)"
+)
+_PATH_WHY = (
+    f"a name over {NAME_MAX_BYTES} bytes or a path over {PATH_MAX_BYTES} bytes cannot be "
+    "opened ('File name too long')"
+)
+
+BOUNDS: dict[str, Bound] = {
+    "algorithm": Bound("the trainer knows these", text=f"one of {', '.join(ALGORITHMS)}"),
+    "skills": Bound(
+        "every skill is a member of each batched network and a class of the skill "
+        "discriminator; 1000 ran on for minutes (issue 9)",
+        1, 64,
+    ),
+    "epsilon": Bound(
+        "a KL budget in nats (the runner demo's offline data measure 0.35 from the expert); "
+        "100 constrains nothing, and inf made the loop's loss NaN", 0, 100,
+    ),
+    "seed": Bound(_SEED_WHY, 0, SEED_MAX),
+    "character": Bound(
+        "the built-in characters; null reads a game's own files",
+        text="one of runner, walker, quadruped, or null",
+    ),
+    "data.dataset": Bound(
+        _PATH_WHY, text="an existing .npz file (relative to this file's folder), or null"
+    ),
+    "data.traces": Bound(
+        _PATH_WHY,
+        text="an existing .npz or .csv file (relative to this file's folder), or null",
+    ),
+    "data.behaviour": Bound(
+        "the collector runs these", text="mixed, expert, a style or random (see `npcskills envs`)"
+    ),
+    "data.episodes": Bound("collection time grows with it; 100000 is hours", 1, 100_000),
+    "data.expert_episodes": Bound("collection time grows with it", 1, 100_000),
+    "data.seed": Bound(_SEED_WHY, 0, SEED_MAX),
+    "data.expert_seed": Bound(_SEED_WHY, 0, SEED_MAX),
+    "data.cache_dir": Bound(_PATH_WHY, text="a folder (not a file), or null"),
+    "expert_features": Bound(
+        "the imitation constraint must see at least one feature; [] used to mean all of them",
+        text="a non-empty list of the traces' feature names, or null (all of them)",
+    ),
+    "diversity_features": Bound(
+        "the skill discriminator must see at least one feature; [] used to mean all of them",
+        text="a non-empty list of observation feature names, or null (all of them)",
+    ),
+    "gamma": Bound(
+        "1 drops the (1 - gamma) V(s0) term of the dual and the values diverge", 0, 1,
+        low_open=True, high_open=True,
+    ),
+    "hidden": Bound(_LAYERS_WHY, 1, 4096, max_items=8),
+    "policy_hidden": Bound(_LAYERS_WHY, 1, 4096, max_items=8, null=True),
+    "batch_size": Bound(
+        "rows per step; 2^17 rows of 256 units is 134 MB per layer and skill, and 10^9 was "
+        "killed at 24 GB (issue 9). A batch at or above the data's rows means the whole data each "
+        "value and policy step (exact; train and validate say so once)", 1, 2**17,
+    ),
+    "lr": Bound("Adam moves each weight by about lr a step, so above 1 it is no small step; "
+                "inf was accepted", 0, 1,
+                low_open=True),
+    "discriminator_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "gradient_penalty": Bound("a weight beside a loss of order 1", 0, 10_000),
+    "expert_value_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "skill_init_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "outer_iterations": Bound("each iteration is hundreds of steps and a checkpoint", 0, 10_000),
+    "value_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "skill_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "policy_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "lr_mu": Bound("a multiplier step; the trainer clips |mu_z| at 5", 0, 1000, low_open=True),
+    "mu_kp": Bound("gains on an error scaled by epsilon", 0, 100),
+    "mu_kd": Bound("gains on an error scaled by epsilon", 0, 100),
+    "mu_init": Bound(
+        "the trainer keeps |mu_z| <= 5 (sigma(mu) in [0.0067, 0.9933]); NaN and inf were "
+        "accepted", -5, 5,
+    ),
+    "imitation_weight": Bound("a weight sigma(mu) in (0, 1]", 0, 1, low_open=True, null=True),
+    "disdain_heads": Bound("an ensemble of skill discriminators", 1, 64),
+    "disdain_beta": Bound("a weight beside a reward of order 1", 0, 100),
+    "log_ratio_clip": Bound(
+        "exp(50) is 5e21, inside float32; more is no clip at all", 0, 50,
+        low_open=True, null=True,
+    ),
+    "threads": Bound(
+        "torch's intra-op pool; 100000 crashed the process (a segmentation fault in issue 9), "
+        "and more threads than cores only slow a run", 1, 256,
+    ),
+    "chunk_size": Bound("rows per full-dataset pass; 2^20 rows of 4096 units is 17 GB", 1, 2**20),
+}
+"""Every config key (dotted for ``data``) -> its bound and why (docs/training.md)."""
+
+
+def bounds_markdown() -> str:
+    """The bounds as the markdown table in docs/training.md."""
+    rows = ["| key | bound | why |", "|---|---|---|"]
+    rows += [f"| `{key}` | {b.words} | {b.why} |" for key, b in BOUNDS.items()]
+    return "\n".join(rows) + "\n"
+
+
 # -- checking ----------------------------------------------------------------------------------
 def validate(config: TrainConfig) -> None:
-    """Ranges and choices; each failure names the key."""
+    """Bounds and choices, before any work; each failure is one line naming the key."""
 
     def need(ok: bool, key: str, what: str) -> None:
         if not ok:
             raise UserError(f"'{key}' {what}, got {_value(config, key)!r}")
 
+    for key, bound in BOUNDS.items():
+        if bound.numeric:
+            need(bound.accepts(_value(config, key)), key, f"must be {bound.words} ({bound.why})")
     need(config.algorithm in ALGORITHMS, "algorithm", f"must be one of {', '.join(ALGORITHMS)}")
-    need(config.skills >= 1, "skills", "must be at least 1")
-    need(config.epsilon >= 0, "epsilon", "must be >= 0")
-    need(config.seed >= 0, "seed", "must be a non-negative integer")
-    need(0 < config.gamma < 1, "gamma", "must be in (0, 1)")
-    need(all(h >= 1 for h in config.hidden), "hidden", "must hold positive layer sizes")
-    need(config.policy_hidden is None or all(h >= 1 for h in config.policy_hidden),
-         "policy_hidden", "must hold positive layer sizes or be null")
-    for key in ("batch_size", "threads", "chunk_size", "disdain_heads"):
-        need(getattr(config, key) >= 1, key, "must be at least 1")
-    for key in (
-        "discriminator_steps",
-        "expert_value_steps",
-        "skill_init_steps",
-        "outer_iterations",
-        "value_steps",
-        "skill_steps",
-        "policy_steps",
-    ):
-        need(getattr(config, key) >= 0, key, "must be >= 0")
-    for key in ("lr", "lr_mu"):
-        need(getattr(config, key) > 0, key, "must be > 0")
-    for key in ("mu_kp", "mu_kd"):
-        need(0 <= getattr(config, key) <= 100, key, "must be in [0, 100]")
-    need(config.gradient_penalty >= 0, "gradient_penalty", "must be >= 0")
-    need(config.disdain_beta >= 0, "disdain_beta", "must be >= 0")
-    need(
-        config.imitation_weight is None or 0 < config.imitation_weight <= 1,
-        "imitation_weight",
-        "must be in (0, 1] or null",
-    )
-    need(
-        config.log_ratio_clip is None or config.log_ratio_clip > 0,
-        "log_ratio_clip",
-        "must be > 0 or null",
-    )
-    for key in ("episodes", "expert_episodes"):
-        need(getattr(config.data, key) >= 1, f"data.{key}", "must be at least 1")
-    for key in ("seed", "expert_seed"):
-        need(getattr(config.data, key) >= 0, f"data.{key}", "must be a non-negative integer")
+    for key in ("expert_features", "diversity_features"):
+        names = getattr(config, key)
+        need(names is None or len(names) > 0, key,
+             "must not be empty: null means every feature, [] would mean none")
+        if names:
+            dupes = sorted({n for n in names if names.count(n) > 1})
+            need(not dupes, key, f"names {dupes[0]!r} more than once" if dupes else "")
+            need(all(n for n in names), key, "must hold non-empty names")
+    for key in ("dataset", "traces", "cache_dir"):
+        value = getattr(config.data, key)
+        if value is not None:
+            problem = path_problem(value)
+            need(problem is None, f"data.{key}", f"{problem} ({BOUNDS['data.' + key].why})")
     if config.character is not None:
         from npcskills.envs import CHARACTER_NAMES
 
@@ -316,6 +465,54 @@ def validate(config: TrainConfig) -> None:
             "'character' is null, so 'data.dataset' and 'data.traces' must name files "
             "(there is no character to collect data from)"
         )
+
+
+def path_problem(path: str | Path) -> str | None:
+    """Why ``path`` can never be opened (a name or the whole too long), or None."""
+    text = str(path)
+    if len(os.fsencode(text)) > PATH_MAX_BYTES:
+        return f"is a path of {len(os.fsencode(text))} bytes, over {PATH_MAX_BYTES}"
+    for part in Path(text).parts:
+        if len(os.fsencode(part)) > NAME_MAX_BYTES:
+            return (
+                f"holds a name of {len(os.fsencode(part))} bytes ('{part[:20]}...'), "
+                f"over {NAME_MAX_BYTES}"
+            )
+    return None
+
+
+def check_data_paths(config: TrainConfig) -> None:
+    """The config's data files exist and are files, its cache folder is not a file: checked
+    before a run directory is made or data collected (each failure one line)."""
+    data = config.data
+    for key, kinds in (("dataset", (".npz",)), ("traces", (".npz", ".csv"))):
+        value = getattr(data, key)
+        if value is not None:
+            check_input_file(Path(value), f"data.{key}", kinds)
+    if data.cache_dir is not None and (data.dataset is None or data.traces is None):
+        folder = Path(data.cache_dir).expanduser()
+        if folder.exists() and not folder.is_dir():
+            raise UserError(
+                f"'data.cache_dir': {folder} is a file; collected data is cached in a folder"
+            )
+
+
+def check_input_file(path: Path, what: str, kinds: tuple[str, ...]) -> None:
+    """``path`` names an existing file ending in one of ``kinds`` (one line if not)."""
+    wanted = " or ".join(f"a {k} file" for k in kinds)
+    problem = path_problem(path)
+    if problem is not None:
+        raise UserError(f"'{what}' {problem}")
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder; '{what}' must be {wanted}")
+    if not path.is_file():
+        raise UserError(f"{path}: no such file ('{what}' must be {wanted})")
+    if path.suffix.lower() not in kinds:
+        raise UserError(f"{path}: '{what}' must be {wanted}, not '{path.suffix or path.name}'")
+    if path.suffix.lower() == ".npz":
+        from npcskills.data.npz import check_is_zip
+
+        check_is_zip(path)
 
 
 def _value(config: Any, dotted: str) -> Any:

@@ -22,7 +22,7 @@ from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
 from npcskills.fileio import file_sha256
-from npcskills.train.config import TrainConfig
+from npcskills.train.config import TrainConfig, check_data_paths
 
 
 def cache_dir(config: TrainConfig) -> Path:
@@ -108,6 +108,7 @@ class PreparedData:
     expert_states: NDArray[np.float32]  # (T, |E|) normalised with D_O's statistics
     expert_features: tuple[str, ...]
     diversity_features: tuple[str, ...]
+    warnings: tuple[str, ...] = ()  # problems worth a warning line, said once
 
     def normalise(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         out: NDArray[np.float32] = ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
@@ -115,6 +116,8 @@ class PreparedData:
 
 
 def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> PreparedData:
+    """Load (or collect) the data and check it against the config; ``log`` gets notes."""
+    check_data_paths(config)
     data = config.data
     if data.dataset is not None:
         dataset_path = Path(data.dataset)
@@ -137,15 +140,38 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
             f"'{config.character}'"
         )
     names = meta.observation_names
-    traces.check_features(names, str(traces_path), f"the dataset {dataset_path.name}")
-    expert_features = tuple(config.expert_features or traces.feature_names)
+    warnings: list[str] = []
+    traces, unknown = traces.matched_to(names, str(traces_path))
+    if unknown:
+        warnings.append(
+            f"{traces_path}: columns {', '.join(unknown)} are not features of the dataset "
+            f"{dataset_path.name}; they are left out"
+        )
+    check_rates(traces, traces_path, meta.control_dt, dataset_path)
+    expert_features = tuple(
+        traces.feature_names if config.expert_features is None else config.expert_features
+    )
     for name in expert_features:
         if name not in traces.feature_names:
             raise UserError(
                 f"'expert_features': '{name}' is not in the expert traces {traces_path.name} "
                 f"(they carry: {', '.join(traces.feature_names)})"
             )
-    diversity_features = tuple(config.diversity_features or names)
+    unused = [n for n in traces.feature_names if n not in expert_features]
+    if unused:
+        log.append(
+            f"data: trace features not used by expert_features: {', '.join(unused)} "
+            f"(expert_features: {', '.join(expert_features)})"
+        )
+    rows = dataset.size
+    if config.batch_size >= rows:
+        warnings.append(
+            f"batch_size {config.batch_size} >= the dataset's {rows} transitions: every "
+            "value and policy step uses the whole dataset (the discriminator draws "
+            f"{config.batch_size} rows with replacement)"
+        )
+    diversity_features = tuple(names if config.diversity_features is None
+                               else config.diversity_features)
     for name in diversity_features:
         if name not in names:
             raise UserError(
@@ -174,4 +200,24 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         expert_states=expert_states.astype(np.float32),
         expert_features=expert_features,
         diversity_features=diversity_features,
+        warnings=tuple(warnings),
+    )
+
+
+RATE_TOLERANCE = 0.01
+"""Relative difference of the traces' and the dataset's control_dt that is still one rate."""
+
+
+def check_rates(
+    traces: ExpertTraces, traces_path: Path, dataset_dt: float, dataset_path: Path
+) -> None:
+    """Traces that state their rate (npz ``control_dt``, a CSV's ``t``) must be at the
+    dataset's: the expert ratios compare state occupancies sampled at one rate."""
+    dt = traces.control_dt
+    if dt is None or abs(dt - dataset_dt) <= RATE_TOLERANCE * dataset_dt:
+        return
+    raise UserError(
+        f"{traces_path}: the traces are at {1 / dt:.4g} Hz ({dt:.4g} s a step), the dataset "
+        f"{dataset_path.name} at {1 / dataset_dt:.4g} Hz ({dataset_dt:.4g} s); resample the "
+        "traces to the dataset's rate"
     )

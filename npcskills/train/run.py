@@ -28,7 +28,7 @@ import npcskills
 from npcskills import rundir
 from npcskills.errors import Diverged, Interrupted, UserError
 from npcskills.fileio import file_sha256, finite_for_json
-from npcskills.train.config import TrainConfig, load_config, to_dict
+from npcskills.train.config import TrainConfig, check_data_paths, load_config, to_dict
 
 __all__ = ["Diverged", "Interrupted", "RunResult", "skills_table", "train"]
 
@@ -106,6 +106,7 @@ def train(
     if config_path is None:
         raise UserError("give a CONFIG file (or --resume RUN_DIR)")
     config = load_config(config_path, overrides)
+    check_data_paths(config)  # before a run directory exists
     run_dir = out if out is not None else default_run_dir(config)
     if rundir.has_run(run_dir):
         raise UserError(
@@ -214,6 +215,8 @@ def _train_in(
     data = prepare(config, notes, progress=not quiet)
     for note in notes:
         log(note)
+    for warning in data.warnings:
+        log(warning, warn=True)
     inputs = _inputs(data)
     if resumed is not None:
         _check_inputs(resumed.started, inputs, allow_data_change, log)

@@ -1,9 +1,9 @@
 """``npcskills init``: a commented starter config, generated from the config dataclasses.
 
 Every key, its default and its meaning come from :mod:`npcskills.train.config` (the field
-docstrings are read from its source); :data:`BOUNDS` states the range that
-:func:`~npcskills.train.config.validate` enforces, in words (a test checks each numeric
-bound against ``validate``). A starter for a built-in character carries its demo's values
+docstrings are read from its source); :data:`BOUNDS` states, in words, the range that
+:func:`~npcskills.train.config.validate` enforces (both read
+:data:`npcskills.train.config.BOUNDS`). A starter for a built-in character carries its demo's values
 (``demos/<character>.yaml``, checked by a test), so it trains as is in a few minutes;
 the ``custom`` starter reads a studio's own files (``character: null``).
 This module does not import torch.
@@ -24,54 +24,14 @@ import yaml
 
 from npcskills.errors import UserError
 from npcskills.train import config as config_module
-from npcskills.train.algorithms import ALGORITHMS
 from npcskills.train.config import DataConfig, TrainConfig
 
 CUSTOM = "custom"
 """The starter name for a studio's own dataset and traces (``character: null``)."""
 
-_STEPS = ">= 0 (0 skips it)"
-BOUNDS: dict[str, str] = {
-    "algorithm": f"one of {', '.join(ALGORITHMS)}",
-    "skills": ">= 1",
-    "epsilon": ">= 0",
-    "seed": ">= 0",
-    "character": "one of runner, walker, quadruped, or null",
-    "data.dataset": "a .npz file (relative to this file's folder) or null",
-    "data.traces": "a .npz or .csv file (relative to this file's folder) or null",
-    "data.behaviour": "mixed, expert, a style or random (see `npcskills envs`)",
-    "data.episodes": ">= 1",
-    "data.expert_episodes": ">= 1",
-    "data.seed": ">= 0",
-    "data.expert_seed": ">= 0",
-    "data.cache_dir": "a folder or null",
-    "expert_features": "feature names of the traces, or null",
-    "diversity_features": "observation feature names, or null",
-    "gamma": "in (0, 1)",
-    "hidden": "positive layer sizes",
-    "policy_hidden": "positive layer sizes, or null",
-    "batch_size": ">= 1",
-    "lr": "> 0",
-    "discriminator_steps": _STEPS,
-    "gradient_penalty": ">= 0",
-    "expert_value_steps": _STEPS,
-    "skill_init_steps": _STEPS,
-    "outer_iterations": _STEPS,
-    "value_steps": _STEPS,
-    "skill_steps": _STEPS,
-    "policy_steps": _STEPS,
-    "lr_mu": "> 0",
-    "mu_kp": "in [0, 100]",
-    "mu_kd": "in [0, 100]",
-    "mu_init": "any number",
-    "imitation_weight": "in (0, 1], or null",
-    "disdain_heads": ">= 1",
-    "disdain_beta": ">= 0",
-    "log_ratio_clip": "> 0, or null",
-    "threads": ">= 1",
-    "chunk_size": ">= 1",
-}
-"""Every config key (dotted for ``data``) -> the values ``validate`` accepts, in words."""
+BOUNDS: dict[str, str] = {key: bound.words for key, bound in config_module.BOUNDS.items()}
+"""Every config key (dotted for ``data``) -> the values ``validate`` accepts, in words (from
+the one table, :data:`npcskills.train.config.BOUNDS`)."""
 
 ADVANCED_FROM = "gamma"
 """The first key of the part of the file that is rarely changed."""

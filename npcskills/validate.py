@@ -1,0 +1,291 @@
+"""``npcskills validate``: the preflight a studio runs before a long training.
+
+It does what ``npcskills train`` does before its first gradient step, and reports instead
+of stopping at the first problem of each kind: the config and its bounds, the data files
+(and the cached collection train would read), the traces against the dataset (features,
+rate, columns left out or unused), then a short fit of Phase 0 (the state discriminator and
+the expert's KL dual, by the trainer's own code and with the config's own steps) on most of
+the episodes, scored on the rest. It gives the held-out expert-vs-offline accuracy, the
+coverage verdict, and ``offline_kl_to_expert``: the KL to the expert that uniform weights
+would score (what ``bc`` measures), a reference for choosing epsilon, not a bound above
+which epsilon is slack (docs/method.md, "Choosing epsilon").
+
+Exit status: 0 clean, 1 with warnings, 2 with errors (the first error also as the usual one
+line on stderr).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from npcskills.errors import UserError
+from npcskills.train.config import (
+    BOUNDS,
+    TrainConfig,
+    check_data_paths,
+    config_from_dict,
+    load_config,
+    parse_overrides,
+    to_dict,
+)
+from npcskills.train.run import COVERAGE_ACCURACY  # the threshold training warns at
+
+HOLDOUT_SHARE = 0.2
+"""Share of the episodes (of the rows, for a single episode) the fit never sees."""
+LEVELS = ("error", "warning", "note", "ok")
+
+
+@dataclass(frozen=True)
+class Finding:
+    level: str  # one of LEVELS
+    check: str  # what was checked: config, dataset, traces, features, rate, fit, kl
+    message: str
+
+
+@dataclass
+class Report:
+    findings: list[Finding] = field(default_factory=list)
+    figures: dict[str, Any] = field(default_factory=dict)
+
+    def add(self, level: str, check: str, message: str) -> None:
+        assert level in LEVELS, level
+        self.findings.append(Finding(level, check, message))
+
+    def count(self, level: str) -> int:
+        return sum(f.level == level for f in self.findings)
+
+    @property
+    def status(self) -> str:
+        if self.count("error"):
+            return "errors"
+        return "warnings" if self.count("warning") else "ok"
+
+    @property
+    def exit_code(self) -> int:
+        return {"errors": 2, "warnings": 1, "ok": 0}[self.status]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "exit_code": self.exit_code,
+            "errors": self.count("error"),
+            "warnings": self.count("warning"),
+            "findings": [dataclasses.asdict(f) for f in self.findings],
+            "figures": self.figures,
+        }
+
+    def text(self) -> str:
+        head = (
+            f"validate: {self.status} ({self.count('error')} errors, "
+            f"{self.count('warning')} warnings, {self.count('note')} notes)"
+        )
+        width = max(len(level) for level in LEVELS)
+        lines = [head] + [
+            f"  {f.level:<{width}}  {f.check}: {f.message}" for f in self.findings
+        ]
+        return "\n".join(lines)
+
+
+def run_validate(
+    config_path: Path | None,
+    dataset: Path | None = None,
+    traces: Path | None = None,
+    overrides: tuple[str, ...] = (),
+    progress: bool = False,
+) -> Report:
+    """Every check of the preflight; never raises a UserError (it becomes an error line)."""
+    report = Report()
+    started = time.perf_counter()
+    stage = "config"
+    try:
+        config = _config(config_path, dataset, traces, overrides, report)
+        stage = "data"
+        data = _data(config, report, progress)
+        stage = "fit"
+        _fit(config, data, report)
+    except UserError as exc:
+        report.add("error", stage, str(exc))
+    report.figures["wall_seconds"] = round(time.perf_counter() - started, 2)
+    return report
+
+
+def _config(
+    config_path: Path | None,
+    dataset: Path | None,
+    traces: Path | None,
+    overrides: tuple[str, ...],
+    report: Report,
+) -> TrainConfig:
+    if config_path is not None:
+        config = load_config(config_path, overrides)
+        raw = to_dict(config)
+    elif dataset is not None and traces is not None:
+        raw = {"character": None, **parse_overrides(overrides)}
+    else:
+        raise UserError("give a CONFIG file, or --dataset and --traces (a game's own files)")
+    data = dict(raw.get("data") or {})
+    for key, value in (("dataset", dataset), ("traces", traces)):
+        if value is not None:
+            data[key] = str(Path(value).expanduser().resolve())
+    config = config_from_dict({**raw, "data": data})
+    where = str(config_path) if config_path is not None else "the defaults"
+    report.add("ok", "config", f"{where}: all {len(BOUNDS)} keys within their bounds "
+               "(docs/training.md, \"Bounds\")")
+    cores = os.cpu_count() or 1
+    if config.threads > cores:
+        report.add("warning", "config", f"'threads' is {config.threads}, this machine has "
+                   f"{cores} cores (more threads than cores only slow a run)")
+    check_data_paths(config)
+    return config
+
+
+def _data(config: TrainConfig, report: Report, progress: bool) -> Any:
+    from npcskills.train.data import prepare
+
+    notes: list[str] = []
+    data = prepare(config, notes, progress=progress)
+    ds, tr = data.dataset, data.traces
+    dt = ds.metadata.control_dt
+    report.add("ok", "dataset", f"{data.dataset_path} ({ds.size} transitions, "
+               f"{ds.num_episodes} episodes, {len(ds.metadata.observation_names)} features, "
+               f"{1 / dt:.4g} Hz)")
+    rate = (
+        f"{1 / tr.control_dt:.4g} Hz, as the dataset" if tr.control_dt is not None
+        else "no rate stated (a 't' column in seconds states it), taken as the dataset's"
+    )
+    report.add("ok", "traces", f"{data.traces_path} ({len(tr.observations)} states, "
+               f"{tr.num_episodes} episodes, features {', '.join(tr.feature_names)}; {rate})")
+    for note in notes:
+        report.add("note", "data", note.removeprefix("data: "))
+    for warning in data.warnings:
+        report.add("warning", "data", warning)
+    report.figures.update(
+        transitions=ds.size,
+        expert_states=int(len(tr.observations)),
+        expert_features=list(data.expert_features),
+        diversity_features=list(data.diversity_features),
+        dataset_control_dt=dt,
+        traces_control_dt=tr.control_dt,
+    )
+    return data
+
+
+def _split(episode_ids: np.ndarray, share: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fit and held-out row indices: whole episodes (the trainer's own split) when there
+    are several, else the last ``share`` of the one episode's rows."""
+    from npcskills.train.trainer import holdout_split
+
+    fit, held = holdout_split(episode_ids, share, seed)
+    if len(held):
+        return fit.numpy(), held.numpy()
+    cut = max(1, int(round(len(episode_ids) * (1 - share))))
+    rows = np.arange(len(episode_ids))
+    return rows[:cut], rows[cut:]
+
+
+def _fit(config: TrainConfig, data: Any, report: Report) -> None:
+    """Phase 0 by the trainer on the fit rows; accuracy on the held-out rows."""
+    import torch
+
+    from npcskills.train import dice
+    from npcskills.train.trainer import SkillTrainer
+
+    started = time.perf_counter()
+    torch.set_num_threads(config.threads)  # as train does: fixed, so the figures repeat
+    torch.use_deterministic_algorithms(True)
+    ds, seed = data.dataset, config.seed
+    fit_o, held_o = _split(ds.episode_ids, HOLDOUT_SHARE, seed)
+    fit_e, held_e = _split(data.traces.episode_ids, HOLDOUT_SHARE, seed)
+    if not len(held_o) or not len(held_e) or not len(fit_e):
+        report.add("warning", "fit", "too few rows to hold any out; no discriminator fit")
+        return
+    fit_ds = dataclasses.replace(
+        ds,
+        **{k: getattr(ds, k)[fit_o] for k in ("observations", "actions", "next_observations",
+                                              "terminals", "timeouts", "episode_ids")},
+    )
+    fit_tr = dataclasses.replace(
+        data.traces,
+        observations=data.traces.observations[fit_e],
+        episode_ids=data.traces.episode_ids[fit_e],
+    )
+    fit_data = dataclasses.replace(
+        data, dataset=fit_ds, traces=fit_tr, expert_states=data.expert_states[fit_e]
+    )
+    # Phase 0 of one expert, as doi and bc train it (smodice trains one per skill)
+    one = dataclasses.replace(config, algorithm="doi")
+    trainer = SkillTrainer(one, fit_data)
+    trainer.run(should_stop=lambda: trainer.phase not in ("discriminator", "expert_value"))
+
+    def logits(states: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(states)  # [H, E], normalised
+        if trainer.absorbing:
+            x = torch.cat([x, torch.zeros(len(x), 1)], dim=1)  # real rows: flag 0
+        with torch.no_grad():
+            out: torch.Tensor = trainer.state_disc(x)[0, :, 0]  # [H]
+        return out
+
+    expert_held = data.expert_states[held_e]
+    offline_held = data.normalise(ds.observations[held_o])[:, data.expert_columns]
+    accuracy = float(
+        ((logits(expert_held) > 0).float().mean() + (logits(offline_held) < 0).float().mean())
+        / 2
+    )
+    log_eta_e = trainer.log_eta_expert  # [1, R] over the fit rows (and the absorbing one)
+    kl = float(dice.kl_estimate(torch.zeros_like(log_eta_e), log_eta_e, trainer.log_count)[0])
+    seconds = time.perf_counter() - started
+    report.figures.update(
+        expert_vs_offline_accuracy_held_out=accuracy,
+        expert_vs_offline_accuracy_fit=trainer.expert_accuracy,
+        held_out_rows={"offline": int(len(held_o)), "expert": int(len(held_e))},
+        offline_kl_to_expert=kl if math.isfinite(kl) else None,
+        fit_seconds=round(seconds, 2),
+        fit_steps={"discriminator": config.discriminator_steps,
+                   "expert_value": config.expert_value_steps},
+    )
+    verdict = (
+        f"the traces are not covered (>= {COVERAGE_ACCURACY}): the offline data hold no "
+        "states like the expert's, so no weighting of them can imitate it"
+        if accuracy >= COVERAGE_ACCURACY
+        else f"covered (< {COVERAGE_ACCURACY})"
+    )
+    report.add(
+        "warning" if accuracy >= COVERAGE_ACCURACY else "ok",
+        "fit",
+        f"expert vs offline accuracy {accuracy:.3f} on held-out episodes "
+        f"({trainer.expert_accuracy:.3f} on the fit rows; {config.discriminator_steps} "
+        f"discriminator and {config.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
+    )
+    report.add(
+        "ok" if math.isfinite(kl) else "warning",
+        "kl",
+        f"offline_kl_to_expert {kl:.3f} nats: the KL to the expert that uniform weights would "
+        f"score, a reference for choosing epsilon ({config.epsilon:g} here), not a bound above "
+        "which epsilon is slack (docs/method.md, \"Choosing epsilon\")",
+    )
+
+
+def show(report: Report, as_json: bool) -> int:
+    """Print ``report`` (text or one JSON line) on stdout, each error and warning also as
+    one line on stderr; returns the exit status."""
+    import json
+    import sys
+
+    from npcskills.fileio import finite_for_json
+
+    if as_json:
+        print(json.dumps(finite_for_json(report.to_json())))
+    else:
+        print(report.text())
+    for finding in report.findings:
+        if finding.level in ("error", "warning"):
+            print(f"{finding.level}: {finding.message}", file=sys.stderr)
+    return report.exit_code
