@@ -167,8 +167,8 @@ def test_game_files_without_a_character(tmp_path: Path, cache: Path, runner_data
         ({"skils": 4}, "unknown key 'skils' (did you mean 'skills'?)"),
         ({"data": {"episods": 3}}, "unknown key 'data.episods' (did you mean 'data.episodes'?)"),
         ({"skills": "five"}, "'skills' must be int"),
-        ({"skills": 0}, "'skills' must be at least 1"),
-        ({"epsilon": -1}, "'epsilon' must be >= 0"),
+        ({"skills": 0}, "'skills' must be in [1, 64]"),
+        ({"epsilon": -1}, "'epsilon' must be in [0, 100]"),
         ({"algorithm": "gail"}, "'algorithm' must be one of doi, smodice, bc"),
         ({"hidden": [64, "wide"]}, "'hidden[1]' must be int"),
         ({"character": "dragon"}, "'character' must be one of"),
@@ -241,9 +241,14 @@ def test_uncovered_traces_warn(
 
 
 def test_exploding_loss_stops_with_a_clear_message(
-    run_cli: Run, tmp_path: Path, cache: Path
+    run_cli: Run, tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    config = write_config(tmp_path / "c.yaml", cache, lr=1e12)
+    # lr=1e12 exploded the loss, but 'lr' is now bounded by 1 (where nothing diverged on
+    # this data): an exploding step stands in for it
+    from npcskills.train.trainer import SkillTrainer
+
+    monkeypatch.setattr(SkillTrainer, "_discriminator_step", lambda self: 3e9)
+    config = write_config(tmp_path / "c.yaml", cache)
     code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
     assert code == 1 and "training diverged" in err and "loss" in err
     assert not (tmp_path / "run" / "summary.json").exists()
