@@ -83,10 +83,12 @@ class Report:
         }
 
     def text(self) -> str:
-        head = (
-            f"validate: {self.status} ({self.count('error')} errors, "
-            f"{self.count('warning')} warnings, {self.count('note')} notes)"
+        counts = ", ".join(
+            f"{n} {level}{'' if n == 1 else 's'}"
+            for level in ("error", "warning", "note")
+            for n in [self.count(level)]
         )
+        head = f"validate: {self.status} ({counts})"
         width = max(len(level) for level in LEVELS)
         lines = [head] + [
             f"  {f.level:<{width}}  {f.check}: {f.message}" for f in self.findings

@@ -326,25 +326,25 @@ def _number(x: float | None) -> str:
 
 
 _STEPS_WHY = "gradient steps; ten million is days on a CPU, so more is a typo"
-_SEED_WHY = "numpy's and torch's generators take 32-bit seeds (a larger one overflowed torch)"
+_SEED_WHY = "numpy's and torch's generators take 32-bit seeds; a larger one overflowed torch"
 _LAYERS_WHY = (
     "a 4096 x 4096 layer is 16.8 M weights per skill, and [200000, 200000] asked for 160 GB; "
     "8 layers is a typo guard (the demos use 2)"
 )
 _PATH_WHY = (
     f"a name over {NAME_MAX_BYTES} bytes or a path over {PATH_MAX_BYTES} bytes cannot be "
-    "opened ('File name too long')"
+    "opened: 'File name too long'"
 )
 
 BOUNDS: dict[str, Bound] = {
     "algorithm": Bound("the trainer knows these", text=f"one of {', '.join(ALGORITHMS)}"),
     "skills": Bound(
         "every skill is a member of each batched network and a class of the skill "
-        "discriminator; 1000 ran on for minutes (issue 9)",
+        "discriminator; 1000 ran on for minutes in issue 9",
         1, 64,
     ),
     "epsilon": Bound(
-        "a KL budget in nats (the runner demo's offline data measure 0.35 from the expert); "
+        "a KL budget in nats: the runner demo's offline data measure 0.35 from the expert, "
         "100 constrains nothing, and inf made the loop's loss NaN", 0, 100,
     ),
     "seed": Bound(_SEED_WHY, 0, SEED_MAX),
@@ -383,7 +383,7 @@ BOUNDS: dict[str, Bound] = {
     "policy_hidden": Bound(_LAYERS_WHY, 1, 4096, max_items=8, null=True),
     "batch_size": Bound(
         "rows per step; 2^17 rows of 256 units is 134 MB per layer and skill, and 10^9 was "
-        "killed at 24 GB (issue 9). A batch at or above the data's rows means the whole data each "
+        "killed at 24 GB in issue 9. A batch at or above the data's rows means the whole data each "
         "value and policy step (exact; train and validate say so once)", 1, 2**17,
     ),
     "lr": Bound("Adam moves each weight by about lr a step, so above 1 it is no small step; "
@@ -397,11 +397,14 @@ BOUNDS: dict[str, Bound] = {
     "value_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "skill_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "policy_steps": Bound(_STEPS_WHY, 0, 10_000_000),
-    "lr_mu": Bound("a multiplier step; the trainer clips |mu_z| at 5", 0, 1000, low_open=True),
+    "lr_mu": Bound(
+        "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "
+        "between the bounds (a test does that at 1e6)", 0, 1_000_000, low_open=True,
+    ),
     "mu_kp": Bound("gains on an error scaled by epsilon", 0, 100),
     "mu_kd": Bound("gains on an error scaled by epsilon", 0, 100),
     "mu_init": Bound(
-        "the trainer keeps |mu_z| <= 5 (sigma(mu) in [0.0067, 0.9933]); NaN and inf were "
+        "the trainer keeps |mu_z| <= 5, sigma(mu) in [0.0067, 0.9933]; NaN and inf were "
         "accepted", -5, 5,
     ),
     "imitation_weight": Bound("a weight sigma(mu) in (0, 1]", 0, 1, low_open=True, null=True),
@@ -412,8 +415,8 @@ BOUNDS: dict[str, Bound] = {
         low_open=True, null=True,
     ),
     "threads": Bound(
-        "torch's intra-op pool; 100000 crashed the process (a segmentation fault in issue 9), "
-        "and more threads than cores only slow a run", 1, 256,
+        "torch's intra-op pool: 100000 crashed the process with a segmentation fault in "
+        "issue 9, and more threads than cores only slow a run", 1, 256,
     ),
     "chunk_size": Bound("rows per full-dataset pass; 2^20 rows of 4096 units is 17 GB", 1, 2**20),
 }
@@ -436,8 +439,9 @@ def validate(config: TrainConfig) -> None:
             raise UserError(f"'{key}' {what}, got {_value(config, key)!r}")
 
     for key, bound in BOUNDS.items():
-        if bound.numeric:
-            need(bound.accepts(_value(config, key)), key, f"must be {bound.words} ({bound.why})")
+        value = _value(config, key)
+        if bound.numeric and not bound.accepts(value):
+            raise UserError(f"'{key}' must be {bound.words}, got {value!r}: {bound.why}")
     need(config.algorithm in ALGORITHMS, "algorithm", f"must be one of {', '.join(ALGORITHMS)}")
     for key in ("expert_features", "diversity_features"):
         names = getattr(config, key)
@@ -451,7 +455,8 @@ def validate(config: TrainConfig) -> None:
         value = getattr(config.data, key)
         if value is not None:
             problem = path_problem(value)
-            need(problem is None, f"data.{key}", f"{problem} ({BOUNDS['data.' + key].why})")
+            if problem is not None:
+                raise UserError(f"'data.{key}' {problem}: {BOUNDS['data.' + key].why}")
     if config.character is not None:
         from npcskills.envs import CHARACTER_NAMES
 

@@ -143,9 +143,11 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
     warnings: list[str] = []
     traces, unknown = traces.matched_to(names, str(traces_path))
     if unknown:
+        which = f"column {unknown[0]} is not a feature" if len(unknown) == 1 else (
+            f"columns {', '.join(unknown)} are not features"
+        )
         warnings.append(
-            f"{traces_path}: columns {', '.join(unknown)} are not features of the dataset "
-            f"{dataset_path.name}; they are left out"
+            f"{traces_path}: {which} of the dataset {dataset_path.name}; left out"
         )
     check_rates(traces, traces_path, meta.control_dt, dataset_path)
     expert_features = tuple(
