@@ -152,7 +152,7 @@ def _csv(path: Path, header: list[str], rows: np.ndarray, sep: str = ",", bom: b
         lines.append(sep.join(f"{v:.9g}" for v in row))
         if blank and i % 7 == 0:
             lines.append("")
-    path.write_text(("\ufeff" if bom else "") + "\n".join(lines) + "\n\n", encoding="utf-8")
+    path.write_text(("\ufeff" if bom else "") + "\n".join(lines) + "\n", encoding="utf-8")
 
 
 def make_inputs(folder: Path) -> None:
