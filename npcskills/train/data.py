@@ -23,7 +23,6 @@ from npcskills.data.dataset import OfflineDataset
 from npcskills.data.npyfolder import dataset_sha256
 from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
-from npcskills.fileio import file_sha256
 from npcskills.train.config import TrainConfig, check_data_paths
 
 
