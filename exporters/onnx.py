@@ -6,9 +6,9 @@ no onnxscript, has no side weight files, keeps a dynamic batch axis, is byte-ide
 the same run, and uses exactly the operators and opset chosen here (docs/asset-format.md,
 "Why the graph is built by hand").
 
-Per skill ``z`` (shapes with B the batch, D features, A actions)::
+Per skill ``z`` (shapes with B the batch, I = history x P input columns, A actions)::
 
-    obs (B, D) -> Sub obs_mean -> Div obs_std                       normalisation
+    obs (B, I) -> Sub obs_mean -> Div obs_std                       normalisation
                -> [MatMul W_z -> Add b_z -> Relu] ... -> MatMul -> Add  mean (B, A)
                -> Tanh -> MatMul diag((high - low) / 2) -> Add (high + low) / 2 -> action
                   (the scaling is left out when the bounds are [-1, 1]: it is the identity)
@@ -45,6 +45,7 @@ from npcskills.flavors import FLAVORS, Flavor, flavor_record
 from npcskills.runtime import (
     BUNDLE_INDEX,
     FORMAT_VERSION,
+    HISTORY_KEYS,
     MANIFEST,
     METADATA_KEYS,
     SKILL_INPUT,
@@ -101,11 +102,12 @@ class _Graph:
 
 
 def _normalise(g: _Graph, run: TrainedRun, obs: str) -> str:
-    """(obs - obs_mean) / obs_std, (B, D): Sub and Div round exactly as torch's do, so the
+    """(obs - obs_mean) / obs_std, (B, I): each input column by its feature's statistics
+    (the same for every frame of a stacked input). Sub and Div round exactly as torch's do, so the
     layers see bit-identical inputs (folding 1/obs_std into the first layer's weights, one
     node fewer, moved the actions by up to 5e-5 on extreme inputs; docs/asset-format.md)."""
-    x = g.op("Sub", [obs, g.const("obs_mean", run.saved.obs_mean)], "obs_centred")
-    return g.op("Div", [x, g.const("obs_std", run.saved.obs_std)], "obs_normalised")
+    x = g.op("Sub", [obs, g.const("obs_mean", run.saved.input_mean)], "obs_centred")
+    return g.op("Div", [x, g.const("obs_std", run.saved.input_std)], "obs_normalised")
 
 
 def _skill_mean(g: _Graph, run: TrainedRun, skill: int, x: str, prefix: str = "") -> str:
@@ -152,7 +154,7 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
 def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
     """The ONNX model of skill ``skill`` (None: the bundle) in ``flavor``'s contract."""
     contract = flavor_record(flavor)
-    batch, dim, act = contract.batch_axis, run.saved.obs_dim, run.saved.act_dim
+    batch, dim, act = contract.batch_axis, run.saved.input_dim, run.saved.act_dim
     g = _Graph()
     normalised = _normalise(g, run, contract.obs_input)  # (B, D)
     if skill is None:
@@ -162,7 +164,8 @@ def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> 
     inputs = [
         helper.make_tensor_value_info(
             contract.obs_input, TensorProto.FLOAT, [batch, dim],
-            "observations in obs.names order, the character's units",
+            "observations in obs.names order (obs.history frames of obs.frame_names, oldest "
+            "first), the character's units",
         )
     ]
     if skill is None:
@@ -238,9 +241,16 @@ def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> 
     count = run.saved.skills
     which = f"skill {skill} of {count}" if skill is not None else f"all {count} skills"
     extra = f" + {SKILL_INPUT} int64 [{c.batch_axis}]" if skill is None else ""
+    saved = run.saved
+    frames = (
+        f" (the last {saved.history} frames of {len(saved.policy_features)} features, oldest "
+        f"first, zeros before an episode's start; stacked by {c.stacking})"
+        if saved.history > 1 else ""
+    )
     return (
         f"npcskills {which} for {run.env_id or 'a game (no npcskills character)'}, run "
-        f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {run.saved.obs_dim}]{extra} -> "
+        f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {saved.input_dim}]{frames}"
+        f"{extra} -> "
         f"{c.action_output} float32 [{c.batch_axis}, {run.saved.act_dim}] in {units}: the "
         "deterministic action, observation normalisation and action scaling inside the graph. "
         f"Flavor {flavor}. Metadata keys: see docs/asset-format.md."
@@ -264,10 +274,10 @@ def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]
         "env.name": run.saved.env or "",
         "env.id": run.env_id or "",
         "env.version": version.group(1) if version else "",
-        "obs.names": json.dumps(list(run.saved.observation_names)),
-        "obs.dim": str(run.saved.obs_dim),
-        "obs.mean": json.dumps([_f32(v) for v in run.saved.obs_mean]),
-        "obs.std": json.dumps([_f32(v) for v in run.saved.obs_std]),
+        "obs.names": json.dumps(run.saved.input_names),
+        "obs.dim": str(run.saved.input_dim),
+        "obs.mean": json.dumps([_f32(v) for v in run.saved.input_mean]),
+        "obs.std": json.dumps([_f32(v) for v in run.saved.input_std]),
         "action.names": json.dumps(list(run.saved.action_names)),
         "action.dim": str(run.saved.act_dim),
         "action.low": json.dumps([_f32(v) for v in run.saved.action_low]),
@@ -283,28 +293,33 @@ def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]
         "train.run_id": run.run_id,
         "train.config_sha256": run.config_sha256,
         "data.sha256": run.saved.data_sha256,
+        "obs.history": str(run.saved.history),
+        "obs.frame_names": json.dumps(list(run.saved.policy_features)),
     }
-    assert tuple(meta) == METADATA_KEYS, "the runtime's key list and the exporter's differ"
+    assert tuple(meta) == METADATA_KEYS + HISTORY_KEYS, "the runtime's keys and these differ"
     return meta
 
 
 # -- parity ---------------------------------------------------------------------------------
 def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-    """Every skill's deterministic action in [-1, 1] from the torch policy: (Z, B, A)."""
+    """Every skill's deterministic action in [-1, 1] from the torch policy on policy inputs
+    ``obs`` (B, I): (Z, B, A)."""
     import torch
 
     with torch.no_grad():
         saved = run.saved
-        x = (torch.from_numpy(obs) - torch.tensor(saved.obs_mean)) / torch.tensor(saved.obs_std)
+        x = (torch.from_numpy(obs) - torch.tensor(saved.input_mean)) / torch.tensor(
+            saved.input_std
+        )
         unit: NDArray[np.float32] = run.network.deterministic(x).numpy()
     return unit
 
 
 def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
-    """The offline rows saved at training time and extreme inputs, each (N, D)."""
+    """The offline policy inputs saved at training time and extreme inputs, each (N, I)."""
     saved = run.saved
-    rows, lo, hi = saved.parity_observations, saved.data_low, saved.data_high  # (P,D), (D,), (D,)
-    mean, std, dim = run.saved.obs_mean, run.saved.obs_std, run.saved.obs_dim
+    rows, lo, hi = saved.parity_observations, saved.data_low, saved.data_high  # (R,I), (I,), (I,)
+    mean, std, dim = saved.input_mean, saved.input_std, saved.input_dim
     rng = np.random.default_rng(0)
     extremes: list[NDArray[Any]] = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
                                     (mean - 10 * std)[None], (mean + 10 * std)[None]]

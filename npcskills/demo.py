@@ -1,8 +1,9 @@
 """``npcskills demo``: every exported skill in its character's simulator, headless, through
 :mod:`npcskills.runtime` alone (onnxruntime; torch is never imported).
 
-The rollouts are :func:`npcskills.rollout.run_episodes` with a :class:`SkillPolicy` as the
-batch policy, so the demo sees exactly what an engine would get from the asset. MuJoCo
+The rollouts are :func:`npcskills.rollout.run_episodes` with a :class:`SkillPolicy`'s
+controller (its features, its history zero-filled at each episode's start), so the demo sees
+exactly what an engine would get from the asset. MuJoCo
 pictures need ``MUJOCO_GL=egl`` before mujoco is imported (the CLI sets it).
 """
 
@@ -69,7 +70,7 @@ def run_demo(
     if gif is not None:
         ensure_writable(gif)
     env_kwargs = {"blocked": True} if blocked else None
-    style = [f for f in cls.style_features if f in skills.observation_names]
+    style = list(cls.style_features)  # of the character's observation, what rollouts record
     report = DemoReport(export_dir, character, skills.skills[0].env_id, cls.task_metric_name,
                         episodes, seed, blocked, gif=gif)
     clips = []
@@ -82,7 +83,7 @@ def run_demo(
             task_metric_mean=float(metrics.mean()),
             task_metric_std=float(metrics.std()),
             falls=sum(e.fell for e in rollouts),
-            style=feature_means(rollouts, skills.observation_names, style),
+            style=feature_means(rollouts, cls.observation_names, style),
         ))
         if gif is not None:  # episode 0 again, with pictures (the same seed: the same episode)
             every = max(1, round(1.0 / (cls.control_dt * GIF_FPS)))

@@ -40,6 +40,9 @@ class Flavor:
     outputs: tuple[Output, ...]  # in graph order; one of them is ``action_output``
     state_input: str | None = None  # a recurrent-state placeholder the loader always feeds
     bundle: bool = False  # may carry the bundle's extra ``skill`` input
+    stacking: str = "the caller (npcskills.runtime.SkillController keeps each NPC's history)"
+    """Who stacks the last ``obs.history`` frames into the input when ``history`` > 1 (for
+    the doc string and docs/asset-format.md)."""
 
     def __post_init__(self) -> None:
         names = [o.name for o in self.outputs]
@@ -84,6 +87,8 @@ FLAVORS: dict[str, Flavor] = {
                 Output("continuous_action_output_shape", "act_dim"),
                 Output("deterministic_continuous_actions", "action"),
             ),
+            # StackingSensor orders and zero-fills as npcskills.stacking does
+            stacking="ML-Agents: Behavior Parameters' Stacked Vectors = obs.history",
         ),
         Flavor(
             name="godot",
@@ -95,6 +100,7 @@ FLAVORS: dict[str, Flavor] = {
             default_opset=13,
             outputs=(Output("output", "action"), Output("state_outs", "state")),
             state_input="state_ins",
+            stacking="the AIController's get_obs(), which returns the last obs.history frames",
         ),
     )
 }

@@ -2,16 +2,22 @@
 headless demos and the benchmarks share. numpy only (no torch), so a torch policy or an ONNX
 session can drive it. (Scripted controllers need their own environment: ``data.collect``.)
 
-A policy here is ``act(obs) -> actions`` on a batch: observations ``(B, D)`` float32 in, actions
-``(B, A)`` in the character's action units out. Episodes of one call run side by side
-(one environment each), so the policy sees one batch per control step.
+A policy here is either ``act(obs) -> actions`` on a batch of the character's full
+observations ``(B, D)`` (a stateless controller: random play, a scripted test policy), or a
+skill with a ``controller(npcs, observation_names)`` method (:class:`SkillSource`: an exported
+asset, the evaluation's torch policy), which the loop asks for one
+:class:`~npcskills.runtime.SkillController` per call. The controller feeds the skill only
+its ``policy_features``, stacked over its ``history`` (zero-filled at every episode's
+start), out of the full observation. Actions come out ``(B, A)`` in the character's units.
+Episodes of one call run side by side (one environment each), so the policy sees one batch
+of the episodes still running per control step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +25,17 @@ from numpy.typing import NDArray
 from npcskills.data.collect import episode_seeds
 
 BatchPolicy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
+
+
+Controller = Callable[[NDArray[np.float32], Sequence[int]], NDArray[np.float32]]
+"""(observations of the running episodes, their indices) -> actions."""
+
+
+@runtime_checkable
+class SkillSource(Protocol):
+    """A skill that reads its own features and history: it makes a controller per rollout."""
+
+    def controller(self, npcs: int, observation_names: Sequence[str]) -> Any: ...
 
 
 @dataclass
@@ -35,7 +52,7 @@ class Episode:
 
 def run_episodes(
     character: str,
-    policy: BatchPolicy,
+    policy: BatchPolicy | SkillSource,
     episodes: int,
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
@@ -52,6 +69,7 @@ def run_episodes(
     """
     from npcskills import envs
 
+    act = _controller(policy, episodes, envs.character_class(character).observation_names)
     kwargs = dict(env_kwargs or {})
     if render:
         kwargs["render_mode"] = "rgb_array"
@@ -71,7 +89,7 @@ def run_episodes(
                     if max_frames is None or len(frames[i]) < max_frames:
                         frames[i].append(np.asarray(pool[i].render(), dtype=np.uint8))
             batch = np.stack([states[i][-1] for i in live]).astype(np.float32)
-            actions = np.asarray(policy(batch), dtype=np.float32)
+            actions = np.asarray(act(batch, live), dtype=np.float32)
             still: list[int] = []
             for row, i in enumerate(live):
                 next_obs, _, terminated, truncated, info = pool[i].step(actions[row])
@@ -98,6 +116,27 @@ def run_episodes(
     finally:
         for env in pool:
             env.close()
+
+
+def _controller(
+    policy: BatchPolicy | SkillSource, episodes: int, names: Sequence[str]
+) -> Controller:
+    """One controller for ``episodes`` NPCs: the skill's own (history zero-filled, as at
+    every episode's start), or the stateless batch policy of full observations."""
+    if isinstance(policy, SkillSource):
+        control = policy.controller(episodes, names)
+
+        def stacked(obs: NDArray[np.float32], live: Sequence[int]) -> NDArray[np.float32]:
+            out: NDArray[np.float32] = control(obs, npcs=live)
+            return out
+
+        return stacked
+    plain = policy
+
+    def stateless(obs: NDArray[np.float32], live: Sequence[int]) -> NDArray[np.float32]:
+        return plain(obs)
+
+    return stateless
 
 
 def feature_means(

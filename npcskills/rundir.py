@@ -87,23 +87,31 @@ class SavedPolicies:
     epsilon: float
     kl_estimates: tuple[float, ...]
     data_sha256: str
-    parity_observations: NDArray[np.float32]  # (P, D) offline rows, evenly spaced
-    data_low: NDArray[np.float32]  # (D,) the offline data's per-feature minimum
-    data_high: NDArray[np.float32]  # (D,) and maximum (the parity check's extremes)
+    parity_observations: NDArray[np.float32]  # (R, I) offline policy inputs, evenly spaced
+    data_low: NDArray[np.float32]  # (I,) their per-column minimum
+    data_high: NDArray[np.float32]  # (I,) and maximum (the parity check's extremes)
+    policy_features: tuple[str, ...] = ()  # (P,) what each policy reads per frame; () = all
+    history: int = 1  # frames per input: I = history * P
     where: str = field(default=POLICIES, compare=False)  # for messages
 
     def __post_init__(self) -> None:
-        d, a = len(self.observation_names), len(self.action_names)
-        for name, size in (("obs_mean", d), ("obs_std", d), ("data_low", d), ("data_high", d),
+        if not self.policy_features:  # runs from before policy_features read every feature
+            object.__setattr__(self, "policy_features", tuple(self.observation_names))
+        unknown = [n for n in self.policy_features if n not in self.observation_names]
+        if unknown or self.history < 1:
+            raise UserError(f"{self.where}: policy_features {unknown} are not observation "
+                            f"names, or history {self.history} < 1")
+        d, a, i = len(self.observation_names), len(self.action_names), self.input_dim
+        for name, size in (("obs_mean", d), ("obs_std", d), ("data_low", i), ("data_high", i),
                            ("action_low", a), ("action_high", a)):
             array = getattr(self, name)
             if array.shape != (size,):
                 raise UserError(f"{self.where}: {name} has shape {array.shape}, expected ({size},)")
             array.setflags(write=False)
-        if self.parity_observations.ndim != 2 or self.parity_observations.shape[1] != d:
+        if self.parity_observations.ndim != 2 or self.parity_observations.shape[1] != i:
             raise UserError(
                 f"{self.where}: parity_observations has shape "
-                f"{self.parity_observations.shape}, expected (P, {d})"
+                f"{self.parity_observations.shape}, expected (R, {i})"
             )
         self.parity_observations.setflags(write=False)
         if len(self.kl_estimates) != self.skills:
@@ -114,7 +122,35 @@ class SavedPolicies:
 
     @property
     def obs_dim(self) -> int:
+        """D, the character's (the dataset's) observation width."""
         return len(self.observation_names)
+
+    @property
+    def policy_columns(self) -> NDArray[np.int64]:
+        """(P,) the columns of the full observation that each frame of the input holds."""
+        index = {n: c for c, n in enumerate(self.observation_names)}
+        return np.array([index[n] for n in self.policy_features], dtype=np.int64)
+
+    @property
+    def input_dim(self) -> int:
+        """I = history * P, the width of what the policies (and the exported asset) read."""
+        return self.history * len(self.policy_features)
+
+    @property
+    def input_names(self) -> list[str]:
+        """The I input columns' names, oldest frame first (npcskills.stacking)."""
+        from npcskills.stacking import stacked_names
+
+        return stacked_names(self.policy_features, self.history)
+
+    @property
+    def input_mean(self) -> NDArray[np.float32]:
+        """(I,) the normalisation of the input: each frame's columns' ``obs_mean``."""
+        return np.tile(self.obs_mean[self.policy_columns], self.history)
+
+    @property
+    def input_std(self) -> NDArray[np.float32]:
+        return np.tile(self.obs_std[self.policy_columns], self.history)
 
     @property
     def act_dim(self) -> int:
@@ -126,7 +162,7 @@ class SavedPolicies:
 
         try:
             return TanhGaussianPolicies.from_state(
-                self.skills, self.obs_dim, self.act_dim, list(self.hidden), self.state_dict
+                self.skills, self.input_dim, self.act_dim, list(self.hidden), self.state_dict
             )
         except RuntimeError as exc:  # load_state_dict: missing, unexpected or misshapen
             detail = " ".join(str(exc).split())[:300]
@@ -159,6 +195,8 @@ class SavedPolicies:
             "parity_observations": t(self.parity_observations),
             "data_low": t(self.data_low),
             "data_high": t(self.data_high),
+            "policy_features": list(self.policy_features),
+            "history": self.history,
         }
 
     @classmethod
@@ -234,6 +272,10 @@ class SavedPolicies:
             parity_observations=arr("parity_observations"),
             data_low=arr("data_low"),
             data_high=arr("data_high"),
+            # absent in runs from before policy_features and history: every feature, 1
+            policy_features=tuple(checked("policy_features", texts, "a list of names"))
+            if "policy_features" in payload else (),
+            history=checked("history", count, "a count") if "history" in payload else 1,
             where=str(where),
         )
 
@@ -263,12 +305,25 @@ def _first_line(exc: BaseException) -> str:
 
 
 def parity_sample(
-    observations: NDArray[np.float32],
+    observations: NDArray[np.float32], episode_ids: NDArray[np.int64],
+    columns: NDArray[np.int64], history: int,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
-    """Up to :data:`PARITY_ROWS` evenly spaced rows, and the per-feature min and max; (N, D)."""
-    data = observations.astype(np.float32)
-    rows = np.unique(np.linspace(0, len(data) - 1, min(len(data), PARITY_ROWS)).astype(int))
-    return data[rows], data.min(axis=0), data.max(axis=0)
+    """The policy inputs ``(R, history * P)`` of up to :data:`PARITY_ROWS` evenly spaced
+    offline rows (``columns`` of each row's last ``history`` frames, zeros before its
+    episode's start), and the per-column min and max over every row's input."""
+    from npcskills.stacking import episode_steps, stack_offline
+
+    steps = episode_steps(episode_ids)
+    n = len(observations)
+    rows = np.unique(np.linspace(0, n - 1, min(n, PARITY_ROWS)).astype(np.int64))
+    sample = stack_offline(observations, columns, rows, steps, history)
+    low = np.full(history * len(columns), np.inf, dtype=np.float32)
+    high = np.full(history * len(columns), -np.inf, dtype=np.float32)
+    for start in range(0, n, 65536):  # by chunks: never the whole data stacked at once
+        chunk = stack_offline(observations, columns, np.arange(start, min(n, start + 65536)),
+                              steps, history)
+        low, high = np.minimum(low, chunk.min(axis=0)), np.maximum(high, chunk.max(axis=0))
+    return sample, low, high
 
 
 # -- a completed run ------------------------------------------------------------------------

@@ -10,6 +10,9 @@ them from here.
   observations to actions ``(B, A)`` in the character's units, whatever the flavor.
 - :meth:`SkillSet.load` opens an export folder through its ``manifest.json`` and checks
   every file's sha256 first.
+- :meth:`SkillPolicy.controller` gives a :class:`SkillController`: the policy for a set of
+  NPCs that keeps each one's observation history (``obs.history`` frames, zero-filled at an
+  episode's start), so a game calls it with the current observation only.
 
 Sessions run with one intra-op thread by default (``threads=``, 1 to :data:`MAX_THREADS`),
 so a game's own worker threads are never competed with behind its back. Every problem with
@@ -25,7 +28,7 @@ from __future__ import annotations
 import json
 import threading
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +39,7 @@ from numpy.typing import NDArray
 from npcskills.errors import UserError
 from npcskills.fileio import file_sha256, inside
 from npcskills.flavors import FLAVORS
+from npcskills.stacking import ObservationHistory
 
 FORMAT_VERSION = "1"
 """``npcskills.format_version`` of the assets this runtime reads (and the exporter writes)."""
@@ -74,6 +78,11 @@ METADATA_KEYS: tuple[str, ...] = (
     "data.sha256",
 )
 """Every ``metadata_props`` key an asset carries (docs/asset-format.md says what each means)."""
+
+HISTORY_KEYS: tuple[str, ...] = ("obs.history", "obs.frame_names")
+"""Keys every export writes since ``policy_features`` and ``history``: the frames stacked in
+the input and each frame's feature names. An older asset has neither: it reads as one frame
+of ``obs.names``."""
 
 
 MAX_THREADS = 256
@@ -130,6 +139,15 @@ class SkillPolicy:
         if len(self.observation_names) != self.obs_dim:
             raise UserError(f"{where}: obs.names has {len(self.observation_names)} names, "
                             f"obs.dim says {self.obs_dim}")
+        self.history = _int(where, meta, "obs.history") if "obs.history" in meta else 1
+        self.frame_names: tuple[str, ...] = (
+            tuple(_json(where, meta, "obs.frame_names")) if "obs.frame_names" in meta
+            else self.observation_names
+        )  # the features of one frame, in order
+        if self.history < 1 or self.history * len(self.frame_names) != self.obs_dim:
+            raise UserError(f"{where}: obs.history {self.history} frames of "
+                            f"{len(self.frame_names)} obs.frame_names do not make obs.dim "
+                            f"{self.obs_dim}")
         if len(self.action_names) != self.act_dim or self.action_low.shape != (self.act_dim,) \
                 or self.action_high.shape != (self.act_dim,):
             raise UserError(f"{where}: action.names, action.low and action.high must each have "
@@ -269,9 +287,87 @@ class SkillPolicy:
         result: NDArray[np.float32] = bound.output.copy()
         return result
 
+    def controller(
+        self, npcs: int = 1, observation_names: Sequence[str] | None = None
+    ) -> SkillController:
+        """This policy for ``npcs`` NPCs that keeps each one's last ``history`` frames.
+
+        ``observation_names`` names the columns of what the game will pass (for example a
+        character's full observation, of which the policy reads ``frame_names``); None: the
+        game passes exactly ``frame_names``."""
+        return SkillController(self, self.frame_names, self.history, npcs, observation_names,
+                               where=str(self.path))
+
     def __repr__(self) -> str:
         return (f"SkillPolicy({self.path.name}: {self.skill_name}, {self.env_name or 'game data'}, "
                 f"obs {self.obs_dim} -> action {self.act_dim}, {self.flavor})")
+
+
+class SkillController:
+    """A policy for ``npcs`` NPCs, each with its own observation history.
+
+    Each call takes the NPCs' current observations only, keeps the policy's frame features
+    (``frame_names``, picked out of ``observation_names`` by name), appends them to each
+    NPC's stack of the last ``history`` frames, and calls the policy on the stacked
+    ``(B, history * P)`` input: oldest frame first, zeros before an episode's first frame,
+    as ML-Agents' ``StackingSensor`` does (docs/asset-format.md, "Observation history").
+    Call :meth:`reset` for an NPC whose episode starts again. ``act`` is any batch policy
+    of stacked inputs: a :class:`SkillPolicy`, or the torch policy in the evaluation.
+    """
+
+    def __init__(
+        self, act: Callable[..., NDArray[np.float32]], frame_names: Sequence[str], history: int,
+        npcs: int = 1, observation_names: Sequence[str] | None = None, where: str = "policy",
+    ) -> None:
+        self.frame_names = tuple(frame_names)
+        self.observation_names = (
+            tuple(observation_names) if observation_names is not None else self.frame_names
+        )
+        missing = [n for n in self.frame_names if n not in self.observation_names]
+        if missing:
+            raise UserError(f"{where}: the observations have no {', '.join(missing)} "
+                            f"(the policy reads {', '.join(self.frame_names)})")
+        self.columns = np.array([self.observation_names.index(n) for n in self.frame_names],
+                                dtype=np.int64)  # (P,)
+        self.where = where
+        self._act = act
+        self._history = ObservationHistory(npcs, history, len(self.frame_names))
+
+    @property
+    def history(self) -> int:
+        return self._history.history
+
+    @property
+    def npcs(self) -> int:
+        return self._history.npcs
+
+    def reset(self, npcs: Sequence[int] | NDArray[np.integer[Any]] | None = None) -> None:
+        """Start the episode again for every NPC (``npcs`` None) or those listed: their
+        history is zero-filled."""
+        self._history.reset(npcs)
+
+    def __call__(
+        self, obs: NDArray[np.floating[Any]],
+        npcs: Sequence[int] | NDArray[np.integer[Any]] | None = None,
+        skills: NDArray[np.integer[Any]] | None = None,
+    ) -> NDArray[np.float32]:
+        """Actions ``(B, A)`` for the current observations ``(B, len(observation_names))`` of
+        NPCs ``npcs`` (None: every NPC, in order; one observation ``(D,)`` for one NPC gives
+        one action). ``skills``: the bundle's skill index per row."""
+        x = np.asarray(obs, dtype=np.float32)
+        single = x.ndim == 1
+        x = x[None] if single else x
+        width = len(self.observation_names)
+        if x.ndim != 2 or x.shape[1] != width:
+            raise UserError(f"{self.where}: observations of shape {tuple(np.shape(obs))}; the "
+                            f"controller takes (B, {width}) ({', '.join(self.observation_names)})")
+        rows = len(x) if npcs is None else len(np.asarray(npcs).reshape(-1))
+        if rows != len(x) or (npcs is None and len(x) != self.npcs):
+            raise UserError(f"{self.where}: {len(x)} observations for "
+                            f"{self.npcs if npcs is None else rows} NPCs")
+        stacked = self._history.push(x[:, self.columns], npcs)  # (B, history * P)
+        out = self._act(stacked) if skills is None else self._act(stacked, skills)
+        return out[0] if single else out
 
 
 class SkillSet:

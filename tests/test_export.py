@@ -22,7 +22,7 @@ from npcskills.exporters.run import TrainedRun
 from test_training import write_config
 
 from npcskills.data.dataset import OfflineDataset
-from npcskills.runtime import METADATA_KEYS, SkillPolicy
+from npcskills.runtime import HISTORY_KEYS, METADATA_KEYS, SkillPolicy
 from npcskills.train.networks import TanhGaussianPolicies
 
 Run = Callable[..., tuple[int, str, str]]
@@ -96,7 +96,10 @@ def test_metadata_keys_and_values(run_dir: Path, native: Path) -> None:
     session = ort.InferenceSession(str(native / "skill_1.onnx"), providers=CPU)
     modelmeta = session.get_modelmeta()
     meta = modelmeta.custom_metadata_map
-    assert set(meta) == set(METADATA_KEYS)
+    assert set(meta) == set(METADATA_KEYS + HISTORY_KEYS)
+    assert (meta["obs.history"], json.loads(meta["obs.frame_names"])) == (
+        "1", ["x", "y", "vx", "vy", "goal_dx", "goal_dy"]
+    )
     assert modelmeta.producer_name == "npcskills" and modelmeta.version == 1
     assert "skill 1 of 3" in modelmeta.description
     assert onnx.load(native / "skill_1.onnx").producer_version == "0.1.0"

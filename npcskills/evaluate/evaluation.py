@@ -16,6 +16,7 @@ the skills start from the same initial states. Figures (docs/evaluation.md):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,8 +33,9 @@ from npcskills.evaluate.metrics import (
     successor_features,
 )
 from npcskills.fileio import finite_for_json
-from npcskills.rollout import BatchPolicy, Episode, feature_means, run_episodes
+from npcskills.rollout import Episode, feature_means, run_episodes
 from npcskills.rundir import CompletedRun, load_completed
+from npcskills.runtime import SkillController
 
 BLOCKER_POSITIONS = (0.35, 0.5, 0.65)
 BLOCKER_RADII = (0.6, 0.8, 1.0)
@@ -70,30 +72,46 @@ class LoadedRun:
     def skills(self) -> int:
         return self.run.policies.skills
 
-    def policy(self, z: int) -> BatchPolicy:
-        """Skill z's deterministic action (tanh of the mean, scaled to the bounds), batched."""
-        import torch
-
+    def policy(self, z: int) -> TorchSkill:
+        """Skill z's deterministic action (tanh of the mean, scaled to the bounds) on its
+        policy inputs; a rollout asks it for a controller (its features and history)."""
         if self._network is None:
             self._network = self.run.policies.network()
-        net = self._network
-        mean, std = torch.from_numpy(self.obs_mean), torch.from_numpy(self.obs_std)
-        low = torch.from_numpy(np.array(self.run.policies.action_low))
-        high = torch.from_numpy(np.array(self.run.policies.action_high))
-
-        def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
-            with torch.no_grad():
-                x = (torch.from_numpy(obs) - mean) / std
-                unit = net.deterministic(x)[z]  # [B, A] in [-1, 1]
-                out: NDArray[np.float32] = (low + (unit + 1) / 2 * (high - low)).numpy()
-            return out
-
-        return act
+        return TorchSkill(self.run.policies, self._network, z)
 
     def normalise(self, states: NDArray[np.float32], names: tuple[str, ...]) -> NDArray[np.float64]:
         cols = [self.observation_names.index(n) for n in names]
         out = (states[:, cols] - self.obs_mean[cols]) / self.obs_std[cols]
         return out.astype(np.float64)
+
+
+@dataclass
+class TorchSkill:
+    """One skill of the torch policies, fed as the exported asset is: ``act`` takes the
+    stacked policy inputs ``(B, history * P)``; :meth:`controller` keeps each NPC's history
+    (:class:`npcskills.runtime.SkillController`, the runtime's own code)."""
+
+    saved: Any  # SavedPolicies
+    network: Any  # TanhGaussianPolicies
+    skill: int
+
+    def act(self, inputs: NDArray[np.float32]) -> NDArray[np.float32]:
+        import torch
+
+        saved = self.saved
+        with torch.no_grad():
+            x = (torch.from_numpy(inputs) - torch.from_numpy(saved.input_mean)) / torch.from_numpy(
+                saved.input_std
+            )
+            unit = self.network.deterministic(x)[self.skill]  # [B, A] in [-1, 1]
+            low = torch.from_numpy(np.array(saved.action_low))
+            high = torch.from_numpy(np.array(saved.action_high))
+            out: NDArray[np.float32] = (low + (unit + 1) / 2 * (high - low)).numpy()
+        return out
+
+    def controller(self, npcs: int, observation_names: Sequence[str]) -> SkillController:
+        return SkillController(self.act, self.saved.policy_features, self.saved.history, npcs,
+                               observation_names, where=f"skill {self.skill}")
 
 
 def load_for_eval(run_dir: Path) -> LoadedRun:

@@ -20,6 +20,7 @@ from typing import Any, Union
 import yaml
 
 from npcskills.errors import UserError
+from npcskills.stacking import HISTORY_MAX
 from npcskills.train.algorithms import ALGORITHMS
 
 
@@ -68,6 +69,14 @@ class TrainConfig:
     """Pi_E, what the imitation constraint sees; null: every feature the traces carry."""
     diversity_features: list[str] | None = None
     """Pi_D, what the skill discriminator sees; null: every observation feature."""
+    policy_features: list[str] | None = None
+    """The observation features each skill's policy reads, in this order: the exported
+    asset's input columns (a studio's logs may hold world positions or contact columns a
+    policy should not see); null: every observation feature."""
+    history: int = 1
+    """k, the frames each policy reads: the last k observations of ``policy_features``,
+    oldest first, zeros before an episode's first frame (ML-Agents' Stacked Vectors; the
+    asset's input is then k times as wide)."""
     gamma: float = 0.99
     """Discount factor of the value functions."""
     hidden: list[int] = field(default_factory=lambda: [256, 256])
@@ -268,6 +277,7 @@ def validate(config: TrainConfig) -> None:
     need(config.epsilon >= 0, "epsilon", "must be >= 0")
     need(config.seed >= 0, "seed", "must be a non-negative integer")
     need(0 < config.gamma < 1, "gamma", "must be in (0, 1)")
+    _check_policy_inputs(config)
     need(all(h >= 1 for h in config.hidden), "hidden", "must hold positive layer sizes")
     need(config.policy_hidden is None or all(h >= 1 for h in config.policy_hidden),
          "policy_hidden", "must hold positive layer sizes or be null")
@@ -316,6 +326,22 @@ def validate(config: TrainConfig) -> None:
             "'character' is null, so 'data.dataset' and 'data.traces' must name files "
             "(there is no character to collect data from)"
         )
+
+
+def _check_policy_inputs(config: TrainConfig) -> None:
+    """``policy_features`` (names checked against the data in ``train.data.prepare``) and
+    ``history``."""
+    features = config.policy_features
+    if features is not None:
+        if not features:
+            raise UserError("'policy_features' must name at least one feature, or be null "
+                            "(every observation feature)")
+        twice = sorted({name for name in features if features.count(name) > 1})
+        if twice:
+            raise UserError(f"'policy_features' names {', '.join(repr(n) for n in twice)} "
+                            "more than once")
+    if not 1 <= config.history <= HISTORY_MAX:
+        raise UserError(f"'history' must be in [1, {HISTORY_MAX}], got {config.history!r}")
 
 
 def _value(config: Any, dotted: str) -> Any:

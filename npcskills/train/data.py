@@ -105,13 +105,31 @@ class PreparedData:
     obs_std: NDArray[np.float32]  # (D,)
     expert_columns: NDArray[np.int64]  # (|E|,) columns of Pi_E in the observation
     diversity_columns: NDArray[np.int64]  # (|Dv|,) columns of Pi_D in the observation
+    policy_columns: NDArray[np.int64]  # (P,) the columns each policy reads, in its order
     expert_states: NDArray[np.float32]  # (T, |E|) normalised with D_O's statistics
     expert_features: tuple[str, ...]
     diversity_features: tuple[str, ...]
+    policy_features: tuple[str, ...]
+    history: int  # frames per policy input: the input is (history * P,)
 
     def normalise(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         out: NDArray[np.float32] = ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
         return out
+
+
+def _features_of(
+    key: str, wanted: list[str] | None, names: tuple[str, ...] | list[str], dataset_path: Path
+) -> tuple[str, ...]:
+    """Config ``key``'s feature names (every observation feature when null), each checked
+    against the dataset's."""
+    features = tuple(wanted or names)
+    for name in features:
+        if name not in names:
+            raise UserError(
+                f"'{key}': '{name}' is not a feature of the dataset "
+                f"{dataset_path.name} (it has: {', '.join(names)})"
+            )
+    return features
 
 
 def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> PreparedData:
@@ -145,16 +163,14 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
                 f"'expert_features': '{name}' is not in the expert traces {traces_path.name} "
                 f"(they carry: {', '.join(traces.feature_names)})"
             )
-    diversity_features = tuple(config.diversity_features or names)
-    for name in diversity_features:
-        if name not in names:
-            raise UserError(
-                f"'diversity_features': '{name}' is not a feature of the dataset "
-                f"{dataset_path.name} (it has: {', '.join(names)})"
-            )
+    diversity_features = _features_of(
+        "diversity_features", config.diversity_features, names, dataset_path
+    )
+    policy_features = _features_of("policy_features", config.policy_features, names, dataset_path)
     index = {n: i for i, n in enumerate(names)}
     expert_columns = np.array([index[n] for n in expert_features], dtype=np.int64)
     diversity_columns = np.array([index[n] for n in diversity_features], dtype=np.int64)
+    policy_columns = np.array([index[n] for n in policy_features], dtype=np.int64)
     obs = dataset.observations.astype(np.float64)
     mean = obs.mean(axis=0)
     std = obs.std(axis=0)
@@ -171,7 +187,10 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         obs_std=std.astype(np.float32),
         expert_columns=expert_columns,
         diversity_columns=diversity_columns,
+        policy_columns=policy_columns,
         expert_states=expert_states.astype(np.float32),
         expert_features=expert_features,
         diversity_features=diversity_features,
+        policy_features=policy_features,
+        history=config.history,
     )

@@ -221,7 +221,8 @@ def _train_in(
     log(
         f"data: {data.dataset.size} offline transitions in {data.dataset.num_episodes} episodes, "
         f"{len(data.traces.observations)} expert states in {data.traces.num_episodes} episodes; "
-        f"expert features {list(data.expert_features)}"
+        f"expert features {list(data.expert_features)}; the policies read "
+        f"{len(data.policy_features)} features x history {data.history}"
     )
     trainer = SkillTrainer(config, data)
     checkpoint = rundir.checkpoint_path(run_dir)
@@ -482,7 +483,9 @@ def saved_policies(config: TrainConfig, data: Any, trainer: Any) -> rundir.Saved
     """Everything an export needs, without the trainer: weights, normalisation, names,
     bounds, and the parity sample of offline observations."""
     meta = data.dataset.metadata
-    rows, low, high = rundir.parity_sample(data.dataset.observations)
+    rows, low, high = rundir.parity_sample(
+        data.dataset.observations, data.dataset.episode_ids, data.policy_columns, data.history
+    )
     return rundir.SavedPolicies(
         skills=config.skills,
         hidden=tuple(config.policy_layers()),
@@ -503,6 +506,8 @@ def saved_policies(config: TrainConfig, data: Any, trainer: Any) -> rundir.Saved
         parity_observations=rows,
         data_low=low,
         data_high=high,
+        policy_features=tuple(data.policy_features),
+        history=data.history,
     )
 
 

@@ -47,6 +47,8 @@ BOUNDS: dict[str, str] = {
     "data.cache_dir": "a folder or null",
     "expert_features": "feature names of the traces, or null",
     "diversity_features": "observation feature names, or null",
+    "policy_features": "observation feature names, each once, or null",
+    "history": "in [1, 16]",
     "gamma": "in (0, 1)",
     "hidden": "positive layer sizes",
     "policy_hidden": "positive layer sizes, or null",

@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from npcskills.stacking import episode_steps, frame_rows
 from npcskills.train import dice
 from npcskills.train.algorithms import ALGORITHMS, PHASES
 from npcskills.train.config import TrainConfig
@@ -68,6 +69,7 @@ class SkillTrainer:
         self.initial_index = torch.from_numpy(ds.episode_starts)  # [episodes]
         self.expert_columns = torch.from_numpy(data.expert_columns)
         self.diversity_columns = torch.from_numpy(data.diversity_columns)
+        self._policy_input_rows(ds, data)
         n, d = self.obs.shape
         z, h = config.skills, list(config.hidden)
         self.n = n
@@ -80,7 +82,7 @@ class SkillTrainer:
         self.values = EnsembleMLP(z, self.value_in.shape[1], h, 1)
         self.skill_disc = EnsembleMLP(config.disdain_heads, len(data.diversity_columns), h, z)
         self.policies = TanhGaussianPolicies(
-            z, d, self.unit_actions.shape[1], config.policy_layers()
+            z, self.policy_width, self.unit_actions.shape[1], config.policy_layers()
         )
         self.modules: dict[str, nn.Module] = {
             "state_disc": self.state_disc,
@@ -107,6 +109,26 @@ class SkillTrainer:
         self.skill_labels: Tensor | None = None  # [N] k-means partition, for skill_init
         self._reward: Tensor | None = None  # [Z, N] Phase-1 reward, derived, not saved
         self._recent: list[float] = []
+
+    def _policy_input_rows(self, ds: Any, data: PreparedData) -> None:
+        """What the policies read: ``policy_features`` of the last ``history`` frames, gathered
+        per minibatch by index (:meth:`policy_inputs`), never stacked for the whole data."""
+        self.policy_columns = torch.from_numpy(data.policy_columns)  # [P]
+        self.policy_history = data.history  # k frames per input
+        self.frame_steps = episode_steps(ds.episode_ids)  # (N,) step within the episode
+        zero = data.normalise(np.zeros((1, len(data.obs_mean)), dtype=np.float32))[0]
+        # a frame before the episode's start is zeros in the character's units (ML-Agents'
+        # StackingSensor), so normalised it is -mean / std, as the exported graph sees it
+        self.policy_pad = torch.from_numpy(zero[data.policy_columns])  # [P]
+        self.policy_width = self.policy_history * len(data.policy_columns)  # k * P
+
+    def policy_inputs(self, rows: Tensor) -> Tensor:
+        """The normalised policy inputs of offline ``rows`` (any shape S): [*S, k * P], each
+        row's last k frames of the policy features, oldest first (npcskills.stacking)."""
+        source = torch.from_numpy(frame_rows(rows.numpy(), self.frame_steps, self.policy_history))
+        frames = self.obs[source.clamp_min(0)[..., None], self.policy_columns]  # [*S, k, P]
+        frames = torch.where((source >= 0)[..., None], frames, self.policy_pad)
+        return frames.reshape(*rows.shape, self.policy_width)
 
     def _absorbing_rows(self, ds: Any, data: PreparedData) -> None:
         """The value and discriminator data, with terminals made into an absorbing state.
@@ -560,7 +582,7 @@ class SkillTrainer:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
         weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
-        log_prob = self.policies.log_prob(self.obs[idx], self.unit_actions[idx])
+        log_prob = self.policies.log_prob(self.policy_inputs(idx), self.unit_actions[idx])
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
         return float(loss.detach()) / z
