@@ -53,6 +53,10 @@ def _session(path: Path, threads: int) -> ort.InferenceSession:
     session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     meta = session.get_modelmeta().custom_metadata_map  # see docs/asset-format.md
     names = json.loads(meta.get("obs.names", "null"))
+    if meta.get("env.name") == "runner" and names != list(RunnerEnv.observation_names):
+        # policy_features or history: feed it through npcskills.runtime's SkillController
+        fail(f"{path}: reads {meta.get('obs.history', '1')} frame(s) of {meta.get('obs.frame_names')}; "
+             "this loop feeds one full runner observation (use npcskills.runtime.SkillController)")
     if names != list(RunnerEnv.observation_names):
         fail(f"{path}: not a runner export (obs.names {meta.get('obs.names')})")
     if [i.name for i in session.get_inputs()][:1] != ["obs"]:

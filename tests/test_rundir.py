@@ -134,6 +134,19 @@ def test_old_run_directories_fail_in_one_line(run_dir: Path, tmp_path: Path, run
         assert "made by an earlier npcskills" in err and len(err.strip().splitlines()) == 1
 
 
+def test_runs_from_before_policy_inputs_read_every_feature_one_frame(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    payload = torch.load(old / rundir.POLICIES, weights_only=True)
+    del payload["policy_features"], payload["history"]  # what the previous code wrote
+    torch.save(payload, old / rundir.POLICIES)
+    saved = rundir.load_completed(old).policies
+    assert saved.policy_features == saved.observation_names and saved.history == 1
+    assert saved.input_dim == saved.obs_dim
+
+
 def test_saved_policies_check_themselves(run_dir: Path) -> None:
     saved = rundir.load_completed(run_dir).policies
     with pytest.raises(UserError, match="obs_mean has shape"):

@@ -100,9 +100,8 @@ class TorchSkill:
 
         saved = self.saved
         with torch.no_grad():
-            x = (torch.from_numpy(inputs) - torch.from_numpy(saved.input_mean)) / torch.from_numpy(
-                saved.input_std
-            )
+            x = torch.from_numpy(np.array(inputs, dtype=np.float32))  # [B, I], a copy
+            x = (x - torch.from_numpy(saved.input_mean)) / torch.from_numpy(saved.input_std)
             unit = self.network.deterministic(x)[self.skill]  # [B, A] in [-1, 1]
             low = torch.from_numpy(np.array(saved.action_low))
             high = torch.from_numpy(np.array(saved.action_high))
