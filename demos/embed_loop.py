@@ -55,8 +55,9 @@ def _session(path: Path, threads: int) -> ort.InferenceSession:
     names = json.loads(meta.get("obs.names", "null"))
     if meta.get("env.name") == "runner" and names != list(RunnerEnv.observation_names):
         # policy_features or history: feed it through npcskills.runtime's SkillController
-        fail(f"{path}: reads {meta.get('obs.history', '1')} frame(s) of {meta.get('obs.frame_names')}; "
-             "this loop feeds one full runner observation (use npcskills.runtime.SkillController)")
+        frames, features = meta.get("obs.history", "1"), meta.get("obs.frame_names")
+        fail(f"{path}: reads {frames} frame(s) of {features}; this loop feeds one full "
+             "runner observation (use npcskills.runtime.SkillController)")
     if names != list(RunnerEnv.observation_names):
         fail(f"{path}: not a runner export (obs.names {meta.get('obs.names')})")
     if [i.name for i in session.get_inputs()][:1] != ["obs"]:
