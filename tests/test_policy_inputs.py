@@ -315,3 +315,18 @@ def test_the_rollout_loop_stacks_what_the_env_returned(stacked_run: Path) -> Non
     for t, x in enumerate(fed):
         np.testing.assert_array_equal(x[0], padded[t : t + HISTORY].reshape(-1))
     assert len(fed) == len(episode.actions)
+
+
+@pytest.mark.parametrize(("flavor", "says"), [
+    ("mlagents", "Stacked Vectors = obs.history"), ("godot", "get_obs()"),
+])
+def test_engine_flavors_state_who_stacks(
+    stacked_run: Path, tmp_path: Path, flavor: str, says: str
+) -> None:
+    export(stacked_run, tmp_path, flavor=flavor)
+    model = onnx.load(tmp_path / "skill_0.onnx")
+    props = {p.key: p.value for p in model.metadata_props}
+    width = model.graph.input[0].type.tensor_type.shape.dim[1].dim_value
+    assert (props["obs.history"], width) == ("3", 12)
+    assert "last 3 frames of 4 features, oldest first" in model.doc_string
+    assert says in model.doc_string
