@@ -66,7 +66,10 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
         trainer._policy_step()
 
     loop_values = [EnsembleMLP(1, d, config.hidden, 1) for _ in range(skills)]
-    loop_policies = [TanhGaussianPolicies(1, d, a, config.policy_hidden) for _ in range(skills)]
+    loop_policies = [
+        TanhGaussianPolicies(1, trainer.policy_width, a, config.policy_hidden)
+        for _ in range(skills)
+    ]
     value_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_values]
     policy_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_policies]
 
@@ -91,7 +94,8 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
             idx = trainer._indices(1, trainer.n)
             weights = torch.gather(trainer.log_eta[z : z + 1], 1, idx).exp()
             loss = -(
-                weights * loop_policies[z].log_prob(trainer.obs[idx], trainer.unit_actions[idx])
+                weights
+                * loop_policies[z].log_prob(trainer.policy_inputs(idx), trainer.unit_actions[idx])
             ).mean()
             policy_opts[z].zero_grad()
             loss.backward()

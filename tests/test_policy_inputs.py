@@ -118,6 +118,8 @@ def test_training_gathers_the_stacked_rows_the_asset_will_see(tmp_path: Path) ->
     assert got.shape == (1, 5, 12) and trainer.policies.body.net[0].weight.shape[1] == 12
     np.testing.assert_allclose(got[0].numpy(), (raw - mean) / std, rtol=0, atol=1e-6)
     assert np.all(raw[0, :8] == 0) and np.all(raw[3, :8] == 0)  # the first rows' zeros
+    one, _ = _trainer(tmp_path, policy_features=FEATURES, history=1)  # the one-frame path
+    np.testing.assert_array_equal(one.policy_inputs(rows)[0].numpy(), got[0, :, 8:].numpy())
 
 
 def test_resume_mid_policy_phase_reproduces_the_weights(tmp_path: Path) -> None:

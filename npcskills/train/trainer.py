@@ -121,10 +121,16 @@ class SkillTrainer:
         # StackingSensor), so normalised it is -mean / std, as the exported graph sees it
         self.policy_pad = torch.from_numpy(zero[data.policy_columns])  # [P]
         self.policy_width = self.policy_history * len(data.policy_columns)  # k * P
+        every = np.arange(self.obs.shape[1])
+        self.policy_reads_all = bool(np.array_equal(data.policy_columns, every))
 
     def policy_inputs(self, rows: Tensor) -> Tensor:
         """The normalised policy inputs of offline ``rows`` (any shape S): [*S, k * P], each
         row's last k frames of the policy features, oldest first (npcskills.stacking)."""
+        if self.policy_history == 1:  # one frame: a plain gather (measured 6% of a BC step
+            # at walker size for the general path below; benchmarks/policy_inputs.py)
+            frame = self.obs[rows]  # [*S, D]
+            return frame if self.policy_reads_all else frame[..., self.policy_columns]
         source = torch.from_numpy(frame_rows(rows.numpy(), self.frame_steps, self.policy_history))
         frames = self.obs[source.clamp_min(0)[..., None], self.policy_columns]  # [*S, k, P]
         frames = torch.where((source >= 0)[..., None], frames, self.policy_pad)

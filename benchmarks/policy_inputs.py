@@ -1,0 +1,78 @@
+"""What ``history`` costs a behaviour-cloning step: stacked rows gathered by index.
+
+The walker demo's data (collected and cached on first use) and its policy network (5 skills,
+[256, 256], batch 512), one torch thread; for each ``history`` the median over ``--repeats``
+blocks of ``--steps`` calls of ``SkillTrainer._policy_step`` (the gather of each minibatch's
+stacked rows included) and of the gather alone, beside ``history`` 1 in the same run. The
+gather never stacks the dataset: its memory is the minibatch's, ``Z x B x k x P`` floats.
+
+    python benchmarks/policy_inputs.py [--histories 1 4 16] [--steps 50] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from npcskills.train.config import load_config  # noqa: E402
+from npcskills.train.data import prepare  # noqa: E402
+from npcskills.train.trainer import SkillTrainer  # noqa: E402
+
+DEMO = Path(__file__).resolve().parent.parent / "demos" / "walker.yaml"
+
+
+def _median_ms(fn: Callable[[], object], steps: int, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        times.append((time.perf_counter() - start) / steps * 1e3)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--histories", type=int, nargs="+", default=[1, 4, 16])
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = []
+    for k in args.histories:
+        config = load_config(DEMO, [f"history={k}"])
+        trainer = SkillTrainer(config, prepare(config, []))
+        idx = trainer._indices(config.skills, trainer.n)  # [Z, B]
+        trainer._policy_step()  # warm up
+        rows.append({
+            "history": k,
+            "input_width": trainer.policy_width,
+            "policy_step_ms": round(_median_ms(trainer._policy_step, args.steps,
+                                               args.repeats), 3),
+            "gather_ms": round(_median_ms(partial(trainer.policy_inputs, idx), args.steps,
+                                          args.repeats), 3),
+        })
+    base = next((r for r in rows if r["history"] == 1), rows[0])
+    for row in rows:
+        row["policy_step_vs_history_1"] = round(
+            float(row["policy_step_ms"]) / float(base["policy_step_ms"]), 2
+        )
+    print(json.dumps({
+        "demo": "walker", "skills": 5, "batch_size": 512, "rows": rows,
+        "note": "medians; compare rows of one run only (a loaded machine moves every figure)",
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
