@@ -361,11 +361,13 @@ class SkillController:
         if x.ndim != 2 or x.shape[1] != width:
             raise UserError(f"{self.where}: observations of shape {tuple(np.shape(obs))}; the "
                             f"controller takes (B, {width}) ({', '.join(self.observation_names)})")
-        rows = len(x) if npcs is None else len(np.asarray(npcs).reshape(-1))
-        if rows != len(x) or (npcs is None and len(x) != self.npcs):
-            raise UserError(f"{self.where}: {len(x)} observations for "
-                            f"{self.npcs if npcs is None else rows} NPCs")
-        stacked = self._history.push(x[:, self.columns], npcs)  # (B, history * P)
+        index = None if npcs is None else np.asarray(npcs, dtype=np.int64).reshape(-1)
+        rows = self.npcs if index is None else len(index)
+        if rows != len(x):
+            raise UserError(f"{self.where}: {len(x)} observations for {rows} NPCs")
+        if index is not None and index.size and (index.min() < 0 or index.max() >= self.npcs):
+            raise UserError(f"{self.where}: NPC indices must be in 0..{self.npcs - 1}")
+        stacked = self._history.push(x[:, self.columns], index)  # (B, history * P)
         out = self._act(stacked) if skills is None else self._act(stacked, skills)
         return out[0] if single else out
 

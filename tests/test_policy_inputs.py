@@ -214,6 +214,10 @@ def test_the_controller_gives_the_actions_of_the_stacked_vector_by_hand(
         np.testing.assert_array_equal(got, policy(by_hand))
         np.testing.assert_array_equal(mixed(frames[t], skills=np.array([2, 0])),
                                       bundle(by_hand, skills=np.array([2, 0])))
+    with pytest.raises(UserError, match=r"NPC indices must be in 0\.\.1"):
+        control(frames[0][:1], npcs=[2])
+    with pytest.raises(UserError, match="2 observations for 1 NPCs"):
+        control(frames[0], npcs=[0])
     with pytest.raises(UserError, match="have no vy"):
         policy.controller(observation_names=("x", "y", "vx", "goal_dx", "goal_dy"))
 
