@@ -66,7 +66,10 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
         trainer._policy_step()
 
     loop_values = [EnsembleMLP(1, d, config.hidden, 1) for _ in range(skills)]
-    loop_policies = [TanhGaussianPolicies(1, d, a, config.policy_hidden) for _ in range(skills)]
+    loop_policies = [
+        TanhGaussianPolicies(1, trainer.policy_width, a, config.policy_hidden)
+        for _ in range(skills)
+    ]
     value_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_values]
     policy_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_policies]
 
@@ -93,7 +96,7 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
             loss = -(
                 weights
                 * loop_policies[z].log_prob(
-                    trainer.obs.gather(idx), trainer.unit_actions.gather(idx)
+                    trainer.policy_inputs(idx), trainer.unit_actions.gather(idx)
                 )
             ).mean()
             policy_opts[z].zero_grad()

@@ -21,6 +21,7 @@ from typing import Any, Union
 import yaml
 
 from npcskills.errors import UserError
+from npcskills.stacking import HISTORY_MAX
 from npcskills.train.algorithms import ALGORITHMS
 
 
@@ -70,6 +71,14 @@ class TrainConfig:
     """Pi_E, what the imitation constraint sees; null: every feature the traces carry."""
     diversity_features: list[str] | None = None
     """Pi_D, what the skill discriminator sees; null: every observation feature."""
+    policy_features: list[str] | None = None
+    """The observation features each skill's policy reads, in this order: the exported
+    asset's input columns (a studio's logs may hold world positions or contact columns a
+    policy should not see); null: every observation feature."""
+    history: int = 1
+    """k, the frames each policy reads: the last k observations of ``policy_features``,
+    oldest first, zeros before an episode's first frame (ML-Agents' Stacked Vectors; the
+    asset's input is then k times as wide)."""
     gamma: float = 0.99
     """Discount factor of the value functions."""
     hidden: list[int] = field(default_factory=lambda: [256, 256])
@@ -377,6 +386,15 @@ BOUNDS: dict[str, Bound] = {
         "the skill discriminator must see at least one feature; [] used to mean all of them",
         text="a non-empty list of observation feature names, or null (all of them)",
     ),
+    "policy_features": Bound(
+        "what each policy reads, in the asset's input order; [] would be no input at all",
+        text="a non-empty list of observation feature names, each once, or null (all of them)",
+    ),
+    "history": Bound(
+        "frames per policy input (ML-Agents' Stacked Vectors); the input grows k-fold, and "
+        "16 frames at 50 Hz is a third of a second",
+        1, HISTORY_MAX,
+    ),
     "gamma": Bound(
         "1 drops the (1 - gamma) V(s0) term of the dual and the values diverge", 0, 1,
         low_open=True, high_open=True,
@@ -445,7 +463,7 @@ def validate(config: TrainConfig) -> None:
         if bound.numeric and not bound.accepts(value):
             raise UserError(f"'{key}' must be {bound.words}, got {value!r}: {bound.why}")
     need(config.algorithm in ALGORITHMS, "algorithm", f"must be one of {', '.join(ALGORITHMS)}")
-    for key in ("expert_features", "diversity_features"):
+    for key in ("expert_features", "diversity_features", "policy_features"):
         names = getattr(config, key)
         need(names is None or len(names) > 0, key,
              "must not be empty: null means every feature, [] would mean none")
@@ -539,6 +557,7 @@ def check_input_file(path: Path, what: str, kinds: tuple[str, ...]) -> None:
         from npcskills.data.npz import check_is_zip
 
         check_is_zip(path)
+
 
 
 def _value(config: Any, dotted: str) -> Any:

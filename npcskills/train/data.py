@@ -106,14 +106,32 @@ class PreparedData:
     obs_std: NDArray[np.float32]  # (D,)
     expert_columns: NDArray[np.int64]  # (|E|,) columns of Pi_E in the observation
     diversity_columns: NDArray[np.int64]  # (|Dv|,) columns of Pi_D in the observation
+    policy_columns: NDArray[np.int64]  # (P,) the columns each policy reads, in its order
     expert_states: NDArray[np.float32]  # (T, |E|) normalised with D_O's statistics
     expert_features: tuple[str, ...]
     diversity_features: tuple[str, ...]
+    policy_features: tuple[str, ...]
+    history: int  # frames per policy input: the input is (history * P,)
     warnings: tuple[str, ...] = ()  # problems worth a warning line, said once
 
     def normalise(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         out: NDArray[np.float32] = ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
         return out
+
+
+def _features_of(
+    key: str, wanted: list[str] | None, names: tuple[str, ...] | list[str], dataset_path: Path
+) -> tuple[str, ...]:
+    """Config ``key``'s feature names (every observation feature when null), each checked
+    against the dataset's."""
+    features = tuple(wanted or names)
+    for name in features:
+        if name not in names:
+            raise UserError(
+                f"'{key}': '{name}' is not a feature of the dataset "
+                f"{dataset_path.name} (it has: {', '.join(names)})"
+            )
+    return features
 
 
 def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> PreparedData:
@@ -184,6 +202,8 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
     index = {n: i for i, n in enumerate(names)}
     expert_columns = np.array([index[n] for n in expert_features], dtype=np.int64)
     diversity_columns = np.array([index[n] for n in diversity_features], dtype=np.int64)
+    policy_features = _features_of("policy_features", config.policy_features, names, dataset_path)
+    policy_columns = np.array([index[n] for n in policy_features], dtype=np.int64)
     mean, std = column_moments(dataset.observations)
     std = np.where(std < 1e-6, 1.0, std)  # a constant feature stays as it is
     expert_raw = traces.columns(list(expert_features)).astype(np.float64)
@@ -198,10 +218,13 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         obs_std=std.astype(np.float32),
         expert_columns=expert_columns,
         diversity_columns=diversity_columns,
+        policy_columns=policy_columns,
         expert_states=expert_states.astype(np.float32),
         expert_features=expert_features,
         diversity_features=diversity_features,
         warnings=tuple(warnings),
+        policy_features=policy_features,
+        history=config.history,
     )
 
 
