@@ -51,6 +51,7 @@ from npcskills.runtime import (
     session_options,
 )
 
+from .engine_kit import kit_files
 from .run import TrainedRun, latest_run
 
 __all__ = ["ParityError", "build_model", "check_parity", "export", "parity_observations"]
@@ -76,6 +77,7 @@ class ExportResult:
     flavor: str
     opset: int
     files: list[dict[str, Any]] = field(default_factory=list)  # the manifest's entries
+    kit: list[str] = field(default_factory=list)  # the engine kit's files, relative to out
 
 
 # -- the graph ------------------------------------------------------------------------------
@@ -417,6 +419,8 @@ def export(
             "parity_tolerance": parity_tolerance(run, flavor),
             "metadata": model.metadata,
         })
+    # the engine kit (or INTEGRATION.md) from the assets' own metadata, after the parity gate
+    kit = kit_files(flavor, models[0].metadata, [(m.file, m.skill) for m in models])
     manifest = {
         "npcskills.format_version": FORMAT_VERSION,
         "npcskills.version": npcskills.__version__,
@@ -432,12 +436,17 @@ def export(
             "observations": {k: len(v) for k, v in observations.items()},
         },
         "files": result.files,
+        "kit": [{"file": name, "sha256": hashlib.sha256(text.encode()).hexdigest()}
+                for name, text in sorted(kit.items())],
     }
     # the whole export is written beside ``out`` and swapped in at the end: a failed write
     # (a full disk, a file size limit) leaves the earlier export as it was
     with replaced_folder(out, "export") as staging:
         for model in models:
             atomic_write_bytes(staging / model.file, model.data)
+        for name, text in sorted(kit.items()):
+            atomic_write_text(staging / name, text)
         atomic_write_text(staging / MANIFEST,
                           json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    result.kit = sorted(kit)
     return result

@@ -281,6 +281,8 @@ def export_command(
             f"parity max |diff| {entry['parity_max_abs_diff']:.2g}"
         )
     click.echo(f"  manifest.json lists them; npcskills.runtime.SkillSet.load('{result.out}')")
+    if result.kit:
+        click.echo(f"  integration: {', '.join(result.kit)} (start with INTEGRATION.md)")
 
 
 @cli.command("demo")

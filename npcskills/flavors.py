@@ -3,7 +3,8 @@
 A flavor says what an engine's loader looks the tensors up by (input and output names, the
 batch axis), what units the action comes out in, the opset written by default, and the
 graph's outputs in order (each the action, a pass-through of the recurrent-state
-placeholder, or a constant). The exporter builds every flavor from its record with one
+placeholder, or a constant), and the engine kit written beside the assets
+(:mod:`npcskills.exporters.engine_kit`). The exporter builds every flavor from its record with one
 piece of code, the runtime checks and feeds assets by it, and the CLI's ``--flavor``
 choices and help come from :data:`FLAVORS`. Adding a flavor is adding a record here.
 
@@ -40,6 +41,7 @@ class Flavor:
     outputs: tuple[Output, ...]  # in graph order; one of them is ``action_output``
     state_input: str | None = None  # a recurrent-state placeholder the loader always feeds
     bundle: bool = False  # may carry the bundle's extra ``skill`` input
+    engine_kit: str | None = None  # "unity" or "godot": the kit exporters/engine_kit.py writes
 
     def __post_init__(self) -> None:
         names = [o.name for o in self.outputs]
@@ -47,6 +49,8 @@ class Flavor:
         assert self.action_space in ("character", "unit"), self.action_space
         assert all(o.source in ("action", "state", "constant", "act_dim") for o in self.outputs)
         assert self.state_input is not None or all(o.source != "state" for o in self.outputs)
+        assert self.engine_kit in (None, "unity", "godot"), self.engine_kit
+        assert self.engine_kit is None or self.action_space == "unit", "engine kits scale [-1, 1]"
 
 
 MLAGENTS_API_VERSION = 3.0  # ModelApiVersion.MLAgents2_0 in ML-Agents' SentisModelParamLoader
@@ -84,6 +88,7 @@ FLAVORS: dict[str, Flavor] = {
                 Output("continuous_action_output_shape", "act_dim"),
                 Output("deterministic_continuous_actions", "action"),
             ),
+            engine_kit="unity",
         ),
         Flavor(
             name="godot",
@@ -95,6 +100,7 @@ FLAVORS: dict[str, Flavor] = {
             default_opset=13,
             outputs=(Output("output", "action"), Output("state_outs", "state")),
             state_input="state_ins",
+            engine_kit="godot",
         ),
     )
 }
