@@ -31,6 +31,7 @@ from npcskills.errors import UserError
 from npcskills.flavors import flavor_record
 
 __all__ = [
+    "FRAME_NAMES_KEY",
     "HISTORY_KEY",
     "KitSpec",
     "Timing",
@@ -41,6 +42,8 @@ __all__ = [
 
 HISTORY_KEY = "obs.history"
 """Metadata key of the observation stack size k (ML-Agents' Stacked Vectors); absent: 1."""
+FRAME_NAMES_KEY = "obs.frame_names"
+"""Metadata key of one frame's features when k > 1; absent: ``obs.names``."""
 
 # Engine defaults the kits start from (docs/asset-format.md, "Engine kits"):
 UNITY_DEFAULT_TICK_HZ = 50.0  # Project Settings > Time > Fixed Timestep 0.02 s
@@ -74,7 +77,10 @@ class KitSpec:
     ) -> KitSpec:
         where = f"{skill_files[0][0] if skill_files else 'asset'} metadata"
         try:
-            names = tuple(str(n) for n in json.loads(metadata["obs.names"]))
+            # one frame's features: obs.frame_names where the asset stacks several frames
+            # (obs.names then names every input column), else obs.names
+            names = tuple(str(n) for n in json.loads(
+                metadata.get(FRAME_NAMES_KEY, metadata["obs.names"])))
             dim = int(metadata["obs.dim"])
             history = int(metadata.get(HISTORY_KEY, "1"))
             actions = tuple(str(n) for n in json.loads(metadata["action.names"]))
@@ -85,7 +91,7 @@ class KitSpec:
             raise UserError(f"{where}: cannot read it for an engine kit ({exc})") from None
         if history < 1 or len(names) * history != dim:
             raise UserError(
-                f"{where}: obs.dim {dim} is not the {len(names)} obs.names times "
+                f"{where}: obs.dim {dim} is not the {len(names)} features of a frame times "
                 f"{HISTORY_KEY} {history}"
             )
         if not len(actions) == len(low) == len(high) or not all(

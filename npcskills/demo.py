@@ -90,7 +90,8 @@ def run_demo(
                                  frame_every=every, max_frames=int(MAX_GIF_SECONDS * GIF_FPS))
             clips.append(shown[0].frames)
     if gif is not None:
-        data = gif_bytes(side_by_side(clips, [f"skill {row.skill}" for row in report.rows]))
+        data = gif_bytes(side_by_side(clips, [f"skill {row.skill}" for row in report.rows]),
+                         keep_size=True)
         atomic_write_bytes(gif, data)
         report.gif_bytes, report.gif_seconds = len(data), _gif_seconds(data)
     return report

@@ -24,6 +24,7 @@ import numpy as np
 import onnx
 import pytest
 from npcskills.exporters.engine_kit import (
+    FRAME_NAMES_KEY,
     HISTORY_KEY,
     engine_timing,
     identifiers,
@@ -60,6 +61,11 @@ def exports(run_dir: Path) -> dict[str, Path]:
 
 def asset_metadata(path: Path) -> dict[str, str]:
     return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+
+
+def frame_names(meta: dict[str, str]) -> list[str]:
+    """One frame's features: obs.names, or obs.frame_names where frames are stacked."""
+    return list(json.loads(meta.get(FRAME_NAMES_KEY, meta["obs.names"])))
 
 
 def synthetic(**changes: Any) -> dict[str, str]:
@@ -107,7 +113,7 @@ def cs_string_array(source: str, field: str) -> list[str]:
 def test_unity_template_lists_the_assets_features_in_order(exports: dict[str, Path]) -> None:
     folder = exports["mlagents"]
     meta = asset_metadata(folder / "skill_0.onnx")
-    names = json.loads(meta["obs.names"])
+    names = frame_names(meta)
     source = (folder / "unity" / "RunnerSkillAgent.cs").read_text()
     assert cs_string_array(source, "ObservationNames") == names
     assert cs_string_array(source, "ActionNames") == json.loads(meta["action.names"])
@@ -124,7 +130,7 @@ def test_godot_template_parses_and_lists_the_assets_features_in_order(
 
     folder = exports["godot"]
     meta = asset_metadata(folder / "skill_0.onnx")
-    names, actions = json.loads(meta["obs.names"]), json.loads(meta["action.names"])
+    names, actions = frame_names(meta), json.loads(meta["action.names"])
     source = (folder / "godot" / "runner_skill_controller.gd").read_text()
     parser.parse(source)  # raises on a GDScript syntax error
     parser.parse((folder / "godot" / "npc_sync.gd").read_text())
@@ -198,8 +204,14 @@ def test_the_stack_size_comes_from_the_metadata() -> None:
     assert "public const int StackedVectors = 3;" in unity["unity/NpcSkillAgent.cs"]
     godot = kit_files("godot", {**meta, "model.flavor": "godot"}, [("skill_0.onnx", 0)])
     assert "const HISTORY := 3" in godot["godot/npc_skill_controller.gd"]
-    with pytest.raises(UserError, match="obs.dim 6 is not the 6 obs.names times obs.history 3"):
+    with pytest.raises(UserError, match="obs.dim 6 is not the 6 features of a frame times"):
         kit_files("mlagents", synthetic(**{HISTORY_KEY: "3"}), [("skill_0.onnx", 0)])
+    # the other layout: obs.names names every stacked column, obs.frame_names one frame
+    frames = json.loads(meta["obs.names"])
+    stacked = synthetic(**{HISTORY_KEY: "2", "obs.dim": "12", FRAME_NAMES_KEY: json.dumps(frames),
+                           "obs.names": json.dumps([f"{n}@{t}" for t in (-1, 0) for n in frames])})
+    doc = kit_files("mlagents", stacked, [("skill_0.onnx", 0)])["unity/INTEGRATION.md"]
+    assert "| Vector Observation > Space Size | 6 |" in doc and "`[batch, 12]`" in doc
 
 
 def test_identifiers_are_unique_code_names() -> None:
@@ -213,7 +225,7 @@ def test_identifiers_are_unique_code_names() -> None:
 def probe(cls: str, metadata: dict[str, str]) -> str:
     """A subclass whose feature i returns i (by the asset's own names), and a Main that
     prints what CollectObservations added and what OnActionReceived applied."""
-    names, actions = json.loads(metadata["obs.names"]), json.loads(metadata["action.names"])
+    names, actions = frame_names(metadata), json.loads(metadata["action.names"])
     observe = identifiers(names, "pascal", "Observe")
     apply = identifiers(actions, "pascal", "Apply")
     features = "\n".join(f"    protected override float {m}() {{ return {i}f; }}"
@@ -250,7 +262,8 @@ public static class Harness
         Console.WriteLine(Line(sensor.Recorded));
         foreach (var arg in args)
         {{
-            var unit = Array.ConvertAll(arg.Split(','), s => float.Parse(s, CultureInfo.InvariantCulture));
+            var unit = Array.ConvertAll(arg.Split(','),
+                                        s => float.Parse(s, CultureInfo.InvariantCulture));
             probe.OnActionReceived(new ActionBuffers(unit, new int[0]));
             Console.WriteLine(Line(probe.Applied));
         }}
@@ -284,7 +297,7 @@ def test_the_exported_unity_agent_compiles_and_adds_the_features_in_order(
     template = (folder / "unity" / "RunnerSkillAgent.cs").read_text()
     observed, applied = compile_and_run(tmp_path, template, probe("RunnerSkillAgent", meta),
                                         [[-1.0, 0.25]])
-    assert observed == list(range(len(json.loads(meta["obs.names"]))))
+    assert observed == list(range(len(frame_names(meta))))
     assert applied == [[-1.0, 0.25]]  # the runner's bounds are [-1, 1]
 
 

@@ -136,6 +136,26 @@ def test_report_is_one_self_contained_page(
     assert "<table>" in page and "epsilon" in page
 
 
+def test_report_leads_with_the_skills_and_folds_the_config_away(
+    run_cli: Run, tiny_run: Path, evaluated: dict[str, object]
+) -> None:
+    import base64
+    import io
+
+    code, _, err = run_cli("report", str(tiny_run))
+    assert code == 0, err
+    page = (tiny_run / "report.html").read_text()
+    at = [page.index(f'<section id="{s}">') for s in ("skills", "gifs", "plots", "config")]
+    assert at == sorted(at)  # the table and the GIFs first, the config last
+    assert '<section id="config"><details><summary>Config</summary>' in page
+    wide = re.search(r'<figure class="wide"><img alt="skills" src="data:image/gif;base64,'
+                     r'([^"]+)"', page)
+    assert wide and page.index("<table>") < wide.start()
+    with Image.open(io.BytesIO(base64.b64decode(wide.group(1)))) as gif:  # 3 skills, a row
+        assert gif.size[0] == 3 * pictures.PANEL_WIDTH and pictures.PANEL_WIDTH >= 320
+    assert "figure.wide img { max-width: none; }" in page  # shown at its own size
+
+
 def test_eval_prints_a_table_and_compares_with_a_baseline(
     run_cli: Run, tiny_run: Path, tmp_path: Path
 ) -> None:

@@ -81,7 +81,8 @@ def draw(
         )
         written.append(f"skill_{z}.gif")
     labels = [f"skill {z}" for z in range(run.skills)]
-    atomic_write_bytes(out / "skills.gif", pictures.gif_bytes(pictures.side_by_side(clips, labels)))
+    atomic_write_bytes(out / "skills.gif",
+                       pictures.gif_bytes(pictures.side_by_side(clips, labels), keep_size=True))
     written.append("skills.gif")
     names = run.observation_names
     if run.character == "runner":

@@ -18,6 +18,11 @@ from npcskills.fileio import atomic_write_bytes
 MAX_GIF_BYTES = 2 * 1024 * 1024
 MAX_GIF_SECONDS = 10.0
 GIF_FPS = 10
+PANEL_WIDTH = 320
+"""Pixels per panel of the side-by-side GIF: large enough to see a gait (every character
+renders 320 wide, so its frames keep their own size)."""
+PANEL_COLUMNS = 3
+"""Panels per row of the side-by-side GIF: three rows of 320 px fit the report's page."""
 Frame = NDArray[np.uint8]  # (H, W, 3)
 
 
@@ -30,32 +35,51 @@ def _pyplot() -> Any:
     return plt
 
 
-def gif_bytes(frames: Sequence[Frame], fps: int = GIF_FPS, max_bytes: int = MAX_GIF_BYTES) -> bytes:
+def gif_bytes(
+    frames: Sequence[Frame],
+    fps: int = GIF_FPS,
+    max_bytes: int = MAX_GIF_BYTES,
+    *,
+    keep_size: bool = False,
+) -> bytes:
     """Encode ``frames`` as a looping GIF of at most ``MAX_GIF_SECONDS`` and ``max_bytes``:
-    frames past the length limit are dropped, then fewer frames per second and smaller
-    frames are tried, in that order, until the file fits."""
+    frames past the length limit are dropped, then fewer frames per second are tried and,
+    until the file fits, smaller frames, or with ``keep_size`` a shorter clip (the frame
+    size never gives way: the side-by-side GIF's panels must stay large enough to see a
+    gait)."""
     frames = list(frames)[: int(MAX_GIF_SECONDS * fps)]
+    tries: list[tuple[float, int, float]]  # (scale, keep every step-th frame, length share)
+    if keep_size:
+        tries = [(1.0, step, 1.0) for step in (1, 2, 3)]
+        tries += [(1.0, 3, share) for share in (0.75, 0.5, 0.35, 0.25, 0.15, 0.1)]
+    else:
+        tries = [(scale, step, 1.0) for scale in (1.0, 0.75, 0.5, 0.35, 0.25)
+                 for step in (1, 2, 3)]
     data = b""
-    for scale in (1.0, 0.75, 0.5, 0.35, 0.25):
-        for step in (1, 2, 3):
-            images = [Image.fromarray(f) for f in frames[::step]]
-            if scale < 1.0:
-                size = (max(1, int(images[0].width * scale)), max(1, int(images[0].height * scale)))
-                images = [im.resize(size, Image.Resampling.BILINEAR) for im in images]
-            buffer = io.BytesIO()
-            images[0].save(
-                buffer,
-                format="GIF",
-                save_all=True,
-                append_images=images[1:],
-                duration=int(1000 * step / fps),
-                loop=0,
-                optimize=True,
-            )
-            data = buffer.getvalue()
-            if len(data) <= max_bytes:
-                return data
+    for scale, step, share in tries:
+        kept = frames[: max(1, int(round(len(frames) * share)))]
+        data = _encode(kept[::step], scale, int(1000 * step / fps))
+        if len(data) <= max_bytes:
+            return data
     return data
+
+
+def _encode(frames: Sequence[Frame], scale: float, duration_ms: int) -> bytes:
+    images = [Image.fromarray(f) for f in frames]
+    if scale < 1.0:
+        size = (max(1, int(images[0].width * scale)), max(1, int(images[0].height * scale)))
+        images = [im.resize(size, Image.Resampling.BILINEAR) for im in images]
+    buffer = io.BytesIO()
+    images[0].save(
+        buffer,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=duration_ms,
+        loop=0,
+        optimize=True,
+    )
+    return buffer.getvalue()
 
 
 def label(frame: Frame, text: str, color: tuple[int, int, int] = (0, 0, 0)) -> Frame:
@@ -67,19 +91,33 @@ def label(frame: Frame, text: str, color: tuple[int, int, int] = (0, 0, 0)) -> F
 
 
 def side_by_side(
-    clips: Sequence[Sequence[Frame]], labels: Sequence[str], scale: float = 0.5
+    clips: Sequence[Sequence[Frame]],
+    labels: Sequence[str],
+    panel_width: int = PANEL_WIDTH,
+    columns: int = PANEL_COLUMNS,
 ) -> list[Frame]:
-    """One frame sequence with every clip in its own labelled panel (shorter clips hold
-    their last frame)."""
+    """One frame sequence with every clip in its own labelled panel, ``panel_width`` pixels
+    wide (height in proportion), ``columns`` panels to a row (shorter clips hold their last
+    frame; an unfilled cell of the last row stays white)."""
     length = max(len(c) for c in clips)
+    columns = max(1, min(columns, len(clips)))
+    rows = -(-len(clips) // columns)
     out = []
     for t in range(length):
         panels = []
         for clip, text in zip(clips, labels):
             image = Image.fromarray(clip[min(t, len(clip) - 1)])
-            image = image.resize((int(image.width * scale), int(image.height * scale)))
+            height = max(1, round(image.height * panel_width / image.width))
+            if image.size != (panel_width, height):
+                image = image.resize((panel_width, height), Image.Resampling.BILINEAR)
             panels.append(label(np.asarray(image), text))
-        out.append(np.concatenate(panels, axis=1))
+        height = max(p.shape[0] for p in panels)
+        grid = np.full((rows * height, columns * panel_width, 3), 255, dtype=np.uint8)
+        for i, panel in enumerate(panels):
+            r, c = divmod(i, columns)
+            grid[r * height : r * height + panel.shape[0],
+                 c * panel_width : (c + 1) * panel_width] = panel
+        out.append(grid)
     return out
 
 

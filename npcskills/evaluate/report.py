@@ -1,4 +1,8 @@
-"""``npcskills report``: one self-contained HTML page per run (images embedded, no network)."""
+"""``npcskills report``: one self-contained HTML page per run (images embedded, no network).
+
+The page leads with the skills: the table and the GIFs (the side-by-side ``skills.gif`` at
+its own size, so each 320 px panel shows the gait), then the weight-on-failure figures and
+the plots; the config comes last, folded away in a ``<details>``."""
 
 from __future__ import annotations
 
@@ -12,7 +16,8 @@ from npcskills import rundir
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text, inside
 
-SECTIONS = ("config", "skills", "gifs", "plots")
+SECTIONS = ("skills", "gifs", "plots", "config")
+"""The page's sections in page order (``failure`` sits before the plots when present)."""
 _MIME = {".gif": "image/gif", ".png": "image/png"}
 _CAPTIONS = {
     "trajectories.png": "Paths of every skill (expert traces in grey)",
@@ -29,14 +34,19 @@ td, th { border: 1px solid #ccc; padding: 4px 8px; text-align: right; }
 th { background: #f3f3f3; } td:first-child, th:first-child { text-align: left; }
 figure { display: inline-block; margin: .5rem; vertical-align: top; }
 figcaption { font-size: 13px; color: #555; } img { max-width: 100%; border: 1px solid #ddd; }
+figure.wide { display: block; overflow-x: auto; } figure.wide img { max-width: none; }
+details summary { cursor: pointer; }
 pre { background: #f7f7f7; padding: .8rem; overflow-x: auto; font-size: 12px; }
 """
 
 
-def _image(path: Path, caption: str) -> str:
+def _image(path: Path, caption: str, wide: bool = False) -> str:
+    """``wide``: shown at its own size (scrolling sideways if need be), never shrunk."""
     data = base64.b64encode(path.read_bytes()).decode("ascii")
+    figure = '<figure class="wide">' if wide else "<figure>"
     return (
-        f'<figure><img alt="{html.escape(caption)}" src="data:{_MIME[path.suffix]};base64,'
+        f'{figure}<img alt="{html.escape(caption)}" '
+        f'src="data:{_MIME[path.suffix]};base64,'
         f'{data}"><figcaption>{html.escape(caption)}</figcaption></figure>'
     )
 
@@ -234,7 +244,7 @@ def build(run_dir: Path) -> str:
     gifs = [p for p in pictures if p.suffix == ".gif"]
     plots = [p for p in pictures if p.suffix == ".png"]
     gif_html = "".join(
-        _image(g, g.stem.replace("_", " "))
+        _image(g, g.stem.replace("_", " "), wide=g.name == "skills.gif")
         for g in sorted(gifs, key=lambda g: g.name != "skills.gif")  # the side by side first
     )
     plot_html = "".join(_image(p, _CAPTIONS.get(p.name, p.name)) for p in plots)
@@ -248,12 +258,13 @@ def build(run_dir: Path) -> str:
 <p class="sub">{html.escape(summary.text("algorithm"))} on {html.escape(str(env))}:
 {summary.integer("skills")} skills, epsilon {summary.number("epsilon"):g};
 evaluated over {result.integer("episodes")} episodes (seed {result.integer("seed")})</p>
-<section id="config"><h2>Config</h2><pre>{html.escape(config)}</pre></section>
 <section id="skills"><h2>Skills</h2>{_table(head, rows)}
 <ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>
-{failure_html}
 <section id="gifs"><h2>Every skill in motion</h2>{gif_html}</section>
+{failure_html}
 <section id="plots"><h2>Plots</h2>{plot_html}</section>
+<section id="config"><details><summary>Config</summary><pre>{html.escape(config)}</pre>
+</details></section>
 </body></html>
 """
 
