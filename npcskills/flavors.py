@@ -3,7 +3,8 @@
 A flavor says what an engine's loader looks the tensors up by (input and output names, the
 batch axis), what units the action comes out in, the opset written by default, and the
 graph's outputs in order (each the action, a pass-through of the recurrent-state
-placeholder, or a constant). The exporter builds every flavor from its record with one
+placeholder, or a constant), and the engine kit written beside the assets
+(:mod:`npcskills.exporters.engine_kit`). The exporter builds every flavor from its record with one
 piece of code, the runtime checks and feeds assets by it, and the CLI's ``--flavor``
 choices and help come from :data:`FLAVORS`. Adding a flavor is adding a record here.
 
@@ -43,6 +44,7 @@ class Flavor:
     stacking: str = "the caller (npcskills.runtime.SkillController keeps each NPC's history)"
     """Who stacks the last ``obs.history`` frames into the input when ``history`` > 1 (for
     the doc string and docs/asset-format.md)."""
+    engine_kit: str | None = None  # "unity" or "godot": the kit exporters/engine_kit.py writes
 
     def __post_init__(self) -> None:
         names = [o.name for o in self.outputs]
@@ -50,6 +52,8 @@ class Flavor:
         assert self.action_space in ("character", "unit"), self.action_space
         assert all(o.source in ("action", "state", "constant", "act_dim") for o in self.outputs)
         assert self.state_input is not None or all(o.source != "state" for o in self.outputs)
+        assert self.engine_kit in (None, "unity", "godot"), self.engine_kit
+        assert self.engine_kit is None or self.action_space == "unit", "engine kits scale [-1, 1]"
 
 
 MLAGENTS_API_VERSION = 3.0  # ModelApiVersion.MLAgents2_0 in ML-Agents' SentisModelParamLoader
@@ -89,6 +93,7 @@ FLAVORS: dict[str, Flavor] = {
             ),
             # StackingSensor orders and zero-fills as npcskills.stacking does
             stacking="ML-Agents: Behavior Parameters' Stacked Vectors = obs.history",
+            engine_kit="unity",
         ),
         Flavor(
             name="godot",
@@ -101,6 +106,7 @@ FLAVORS: dict[str, Flavor] = {
             outputs=(Output("output", "action"), Output("state_outs", "state")),
             state_input="state_ins",
             stacking="the AIController's get_obs(), which returns the last obs.history frames",
+            engine_kit="godot",
         ),
     )
 }
