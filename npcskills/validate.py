@@ -197,7 +197,6 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
     """Phase 0 by the trainer on the fit rows; accuracy on the held-out rows."""
     import torch
 
-    from npcskills.train import dice
     from npcskills.train.trainer import SkillTrainer
 
     started = time.perf_counter()
@@ -241,8 +240,7 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
         ((logits(expert_held) > 0).float().mean() + (logits(offline_held) < 0).float().mean())
         / 2
     )
-    log_eta_e = trainer.log_eta_expert  # [1, R] over the fit rows (and the absorbing one)
-    kl = float(dice.kl_estimate(torch.zeros_like(log_eta_e), log_eta_e, trainer.log_count)[0])
+    kl = trainer.offline_kl_to_expert()
     seconds = time.perf_counter() - started
     report.figures.update(
         expert_vs_offline_accuracy_held_out=accuracy,

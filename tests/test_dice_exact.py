@@ -270,6 +270,13 @@ def test_phase0_ratios_with_terminals_match_the_absorbing_optimum(tmp_path: Path
     assert rel < 0.05, f"max relative error {rel:.3f}"
     assert abs(ours[-1] - exact_absorbing) <= 0.05 * exact_absorbing + 1e-3
     assert float(ours[:-1][done].mean()) > 0.01  # terminal rows keep a determined weight
+    # KL(d_O || d_E) as uniform weights score it, over the rows the data stand for: the exact
+    # figure, not a plain mean over the offline rows (which went negative on the walker)
+    weight = np.append(np.ones(len(done)), trainer.absorbing)
+    exact_all = np.append(exact, exact_absorbing)
+    kl_exact = float((weight * -np.log(exact_all)).sum() / weight.sum())
+    assert kl_exact > 0.01
+    assert trainer.offline_kl_to_expert() == pytest.approx(kl_exact, rel=0.05)
 
 
 def test_rare_expert_looking_terminals_get_the_absorbing_optimum(tmp_path: Path) -> None:

@@ -438,7 +438,7 @@ def build_summary(
         # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
         # figure. An epsilon above it makes uniform weights feasible, which does not make the
         # constraint slack at the diversity optimum (docs/method.md, "Choosing epsilon").
-        "offline_kl_to_expert": float(-trainer.log_eta_expert.mean()),
+        "offline_kl_to_expert": trainer.offline_kl_to_expert(),
         "data": {
             **_inputs(data),
             "transitions": data.dataset.size,

@@ -339,6 +339,16 @@ class SkillTrainer:
         self.expert_accuracy = float((expert_hits + offline_hits) / 2)
 
     @torch.no_grad()
+    def offline_kl_to_expert(self) -> float:
+        """KL(d_O || d_E) estimated as uniform weights would score it: the mean of -log eta_E
+        over the rows the data stands for (the absorbing row with its multiplicity, as every
+        KL estimate here), averaged over the expert members. A plain mean over the rows
+        ignored that multiplicity and went negative on data with terminals (walker -0.13)."""
+        log_eta_e = self.log_eta_expert
+        kl = dice.kl_estimate(torch.zeros_like(log_eta_e), log_eta_e, self.log_count)  # [M]
+        return float(kl.mean())
+
+    @torch.no_grad()
     def expert_state_rewards(self) -> Tensor:
         """R_E of the expert traces' states, [M, T]."""
         return self._chunked(self._disc_logits, self.expert)
