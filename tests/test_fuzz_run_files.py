@@ -482,12 +482,14 @@ def test_a_run_that_failed_before_its_first_checkpoint_starts_over(
     """Bad data: the run folder holds config.yaml and train.log only. `--resume` says why it
     cannot, and the same command, fixed, starts the run over in that folder."""
     raw = yaml.safe_load(made["config"].read_text())
-    raw["data"]["dataset"] = str(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"  # a zip of arrays, so the preflight path check passes it
+    np.savez(bad, x=np.zeros(3))
+    raw["data"]["dataset"] = str(bad)
     config = tmp_path / "c.yaml"
     config.write_text(yaml.safe_dump(raw))
     out = tmp_path / "run"
     code, _, err = run_cli("train", str(config), "--out", str(out), "--quiet")
-    assert code == 2 and "missing.npz" in err
+    assert code == 2 and "bad.npz" in err, err
     assert not rundir.has_run(out) and (out / rundir.CONFIG).exists()
     code, _, err = run_cli("train", "--resume", str(out), "--quiet")
     assert code == 2 and "start it over" in err and len(err.strip().splitlines()) == 1

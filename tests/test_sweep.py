@@ -90,16 +90,21 @@ def test_a_failing_trial_is_reported_and_the_other_completes(
 ) -> None:
     out = tmp_path / "sweep"
     code, stdout, err = run_cli(
-        "sweep", str(config), "--grid", "lr=0.001,1.0e+12", "--eval-episodes", "0",
-        "--out", str(out),
+        # a feature name passes the config's checks and fails only once the trial reads the
+        # data (an out-of-bounds lr, as this test once used, is refused before Ray starts)
+        "sweep", str(config), "--grid", "diversity_features=[y],[no_such_feature]",
+        "--eval-episodes", "0", "--out", str(out),
     )
     assert code == 0, err
-    trials = {t["grid"]["lr"]: t for t in json.loads((out / "sweep.json").read_text())["trials"]}
-    assert trials["0.001"]["status"] == "completed"
-    assert trials["1.0e+12"]["status"] == "failed"
-    assert "training diverged" in trials["1.0e+12"]["error"]
-    assert "Traceback" not in trials["1.0e+12"]["error"]
-    assert "failed: training diverged" in err
+    trials = {
+        t["grid"]["diversity_features"]: t
+        for t in json.loads((out / "sweep.json").read_text())["trials"]
+    }
+    assert trials["[y]"]["status"] == "completed"
+    assert trials["[no_such_feature]"]["status"] == "failed"
+    assert "is not a feature" in trials["[no_such_feature]"]["error"]
+    assert "Traceback" not in trials["[no_such_feature]"]["error"]
+    assert "failed: " in err and "is not a feature" in err
 
 
 def test_grid_mistakes_are_one_line_before_any_work(
