@@ -51,8 +51,11 @@ def default_run_dir(config: TrainConfig) -> Path:
 def _setup_torch(config: TrainConfig) -> None:
     import torch
 
+    from npcskills.train.heap import fix_mmap_threshold
+
     torch.set_num_threads(config.threads)
     torch.use_deterministic_algorithms(True)
+    fix_mmap_threshold()  # else the full-dataset passes fragment the heap (heap.py)
 
 
 class _Log:
