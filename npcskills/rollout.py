@@ -59,13 +59,15 @@ def run_episodes(
     render: bool = False,
     frame_every: int = 1,
     max_frames: int | None = None,
+    stream: int = 0,
 ) -> list[Episode]:
     """``episodes`` rollouts of ``policy`` from the character's initial-state distribution.
 
     Episode ``i`` resets with the same seed as episode ``i`` of a collection with ``seed``
     (``npcskills.data.collect.episode_seeds``), so two policies evaluated with one seed start
     from the same states. With ``render``, every ``frame_every``-th frame is kept (at most
-    ``max_frames`` per episode).
+    ``max_frames`` per episode). A nonzero ``stream`` starts the episodes from another family
+    of seeds (``episode_seeds``), which no evaluation seed reaches.
     """
     from npcskills import envs
 
@@ -75,7 +77,9 @@ def run_episodes(
         kwargs["render_mode"] = "rgb_array"
     pool = [envs.make(character, **kwargs) for _ in range(episodes)]
     try:
-        obs = np.stack([env.reset(seed=episode_seeds(seed, i)[0])[0] for i, env in enumerate(pool)])
+        obs = np.stack(
+            [env.reset(seed=episode_seeds(seed, i, stream)[0])[0] for i, env in enumerate(pool)]
+        )
         states: list[list[NDArray[np.float32]]] = [[o] for o in obs]
         acts: list[list[NDArray[np.float32]]] = [[] for _ in pool]
         frames: list[list[NDArray[np.uint8]]] = [[] for _ in pool]

@@ -48,9 +48,13 @@ class CollectionSummary:
         )
 
 
-def episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
-    """Environment seed and controller generator of one episode."""
-    env_seed, controller_seed = np.random.SeedSequence([seed, episode]).generate_state(2)
+def episode_seeds(seed: int, episode: int, stream: int = 0) -> tuple[int, np.random.Generator]:
+    """Environment seed and controller generator of one episode. A nonzero ``stream`` draws
+    from another family of episodes: its entropy [seed, episode, stream] differs from every
+    [seed', episode'] of stream 0 (SeedSequence pads with zeros, so the stream must not be 0)
+    for seeds below 2^32, whatever the seeds."""
+    words = [seed, episode] + ([stream] if stream else [])
+    env_seed, controller_seed = np.random.SeedSequence(words).generate_state(2)
     return int(env_seed), np.random.default_rng(int(controller_seed))
 
 

@@ -70,6 +70,18 @@ class CharacterEnv(gym.Env[Obs, Action]):
             return None
         return float(states[:, names.index(cls.speed_feature)].mean())
 
+    @classmethod
+    def traces_task_metric(cls, traces: Any) -> float | None:
+        """The mean over recorded episodes of :meth:`trace_task_metric` (``traces``: an
+        ``ExpertTraces``); None when no episode carries the features it needs."""
+        ids = traces.episode_ids
+        per_episode = [
+            cls.trace_task_metric(traces.feature_names, traces.observations[ids == i])
+            for i in np.unique(ids)
+        ]
+        known = [m for m in per_episode if m is not None]
+        return float(np.mean(known)) if known else None
+
     def simulate(self, action: Action) -> None:
         """Advance the physics by one control step under ``action``, and nothing else.
 

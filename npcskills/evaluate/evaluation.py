@@ -150,18 +150,13 @@ def expert_figures(run: LoadedRun) -> dict[str, Any]:
     traces = run.traces
     cls = character_class(run.character)
     ids = np.unique(traces.episode_ids)
-    per_episode = [
-        cls.trace_task_metric(traces.feature_names, traces.observations[traces.episode_ids == i])
-        for i in ids
-    ]
-    known = [m for m in per_episode if m is not None]
     features = list(run.expert_features)
     cols = [run.observation_names.index(n) for n in features]
     x = (traces.columns(features) - run.obs_mean[cols]) / run.obs_std[cols]
     first = np.isin(traces.episode_ids, ids[: len(ids) // 2])
     floor = knn_kl(x[first], x[~first]) if 1 < len(ids) and first.sum() > 1 else None
     return {
-        "task_metric": float(np.mean(known)) if known else None,
+        "task_metric": cls.traces_task_metric(traces),
         "episodes": int(len(ids)),
         "imitation_divergence_floor": floor,
     }

@@ -234,6 +234,14 @@ def build(run_dir: Path) -> str:
             "KL constraints NOT met for skills "
             + ", ".join(str(z) for z, ok in enumerate(within) if not ok)
         )
+    if summary.data.get("policy_selection") is not None:
+        chosen = summary.record("policy_selection")
+        steps = chosen.items("chosen_step", (int,), "integers")
+        facts.append(
+            f"policies chosen by rollouts ({chosen.integer('episodes')} episodes per snapshot "
+            "and skill, from seeds no evaluation draws): policy steps "
+            + ", ".join(str(s) for s in steps)
+        )
     ident = result.number_or_none("skill_identifiability") if result.has(
         "skill_identifiability") else None
     if ident is not None and skills:

@@ -24,6 +24,10 @@ from npcskills.errors import UserError
 from npcskills.stacking import HISTORY_MAX
 from npcskills.train.algorithms import ALGORITHMS
 
+CONSTRAINT_TOLERANCE = 1.1
+"""A skill's constraint counts as met when its unclipped phi_z <= 1.1 epsilon: the multiplier
+step reacts to the excess after it happens, so the last iterate can sit a little above."""
+
 
 @dataclass
 class DataConfig:
@@ -106,13 +110,20 @@ class TrainConfig:
     """Phase 2 skill-discriminator gradient steps per outer iteration."""
     policy_steps: int = 2000
     """Weighted behaviour-cloning steps of the skill policies."""
+    policy_selection_episodes: int = 0
+    """Episodes per skill with which a run that has a character rolls out snapshots of its
+    policies (at 1/2, 2/3, 5/6 and the end of the policy phase) and keeps, per skill, the one
+    that keeps the task and moves most like its ratios (docs/method.md, "Policy
+    extraction"); 0: the last step's policies, as a run from files always has."""
     lr_mu: float = 10.0
-    """Learning rate of the Lagrange multipliers mu_z."""
+    """Gain of the multiplier step mu_z += lr_mu / 4 * s_z * e_z, e_z the KL's excess over
+    epsilon relative to epsilon, bounded to [-1, 1], s_z an adaptive step size in (0, 1]
+    (docs/method.md, "The multiplier step")."""
     mu_kp: float = 0.0
     """Proportional gain of the multipliers (a PID Lagrangian, Stooke et al. 2020): the
     imitation logit is mu_z + mu_kp (phi_z - epsilon) / epsilon, so a skill past its budget
     gets more weight at once, not only after its integral has climbed back (0, the default:
-    the plain gradient step; docs/method.md says what was measured)."""
+    the step alone; docs/method.md says what was measured)."""
     mu_kd: float = 0.0
     """Derivative gain: mu_kd times the rise of (phi_z - epsilon) / epsilon since the last
     iteration (rises only), damping an overshoot before it happens (0: off)."""
@@ -417,6 +428,10 @@ BOUNDS: dict[str, Bound] = {
     "value_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "skill_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "policy_steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "policy_selection_episodes": Bound(
+        "rollouts: 4 snapshots x skills x this many episodes, each a full episode in the "
+        "simulator", 0, 100,
+    ),
     "lr_mu": Bound(
         "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "
         "between the bounds (a test does that at 1e6)", 0, 1_000_000, low_open=True,
@@ -490,6 +505,12 @@ def validate(config: TrainConfig) -> None:
             "'character' is null, so 'data.dataset' and 'data.traces' must name files "
             "(there is no character to collect data from)"
         )
+    need(
+        config.character is not None or config.policy_selection_episodes == 0,
+        "policy_selection_episodes",
+        "needs a character (selection rolls the policies out in its simulator); a run from "
+        "files keeps the last step's policies, so set it to 0",
+    )
 
 
 def path_problem(path: str | Path) -> str | None:

@@ -13,9 +13,14 @@ from torch import Tensor
 
 
 def advantages(
-    reward: Tensor, value: Tensor, next_value: Tensor, not_done: Tensor, gamma: float
+    reward: Tensor, value: Tensor, next_value: Tensor, not_done: Tensor, gamma: float,
+    inplace: bool = False,
 ) -> Tensor:
-    """e(s, a, s') = R + gamma * (1 - terminal) * V(s') - V(s); all [..., B]."""
+    """e(s, a, s') = R + gamma * (1 - terminal) * V(s') - V(s); all [..., B]. ``inplace``
+    writes e over ``next_value`` (a full-dataset pass: no [Z, N] temporaries; the same bits,
+    as not_done is 0 or 1)."""
+    if inplace:
+        return next_value.mul_(not_done).mul_(gamma).add_(reward).sub_(value)
     return reward + gamma * not_done * next_value - value
 
 
@@ -37,14 +42,17 @@ def kl_dual_loss(
     return start + torch.logsumexp(e + log_count, dim=-1) - torch.logsumexp(log_count, dim=-1)
 
 
-def log_ratios(e_all: Tensor, log_count: Tensor | None = None) -> Tensor:
+def log_ratios(e_all: Tensor, log_count: Tensor | None = None, inplace: bool = False) -> Tensor:
     """log eta = e - logsumexp_N(e) + log N, so that mean(eta) = 1; e_all: [Z, N]. With
-    ``log_count`` [N], the mean is over the rows the entries stand for."""
+    ``log_count`` [N], the mean is over the rows the entries stand for. ``inplace`` writes
+    the result over ``e_all``."""
+    total: float | Tensor
     if log_count is None:
-        n = e_all.shape[-1]
-        return e_all - torch.logsumexp(e_all, dim=-1, keepdim=True) + math.log(n)
-    total = torch.logsumexp(log_count, dim=-1)
-    return e_all - torch.logsumexp(e_all + log_count, dim=-1, keepdim=True) + total
+        lse, total = torch.logsumexp(e_all, dim=-1, keepdim=True), math.log(e_all.shape[-1])
+    else:
+        lse = torch.logsumexp(e_all + log_count, dim=-1, keepdim=True)
+        total = torch.logsumexp(log_count, dim=-1)
+    return e_all.sub_(lse).add_(total) if inplace else e_all - lse + total
 
 
 def _mean(x: Tensor, log_count: Tensor | None) -> Tensor:
@@ -98,7 +106,38 @@ def disdain_bonus(log_q_heads: Tensor) -> Tensor:
     return entropy_of_mean - mean_entropy
 
 
-def multiplier_step(mu: Tensor, phi: Tensor, epsilon: float, lr: float) -> Tensor:
-    """mu <- mu + lr * sigma'(mu) * (phi - epsilon): more imitation weight past epsilon."""
-    s = torch.sigmoid(mu)
-    return mu + lr * s * (1 - s) * (phi - epsilon)
+def relative_excess(phi: Tensor, epsilon: float, floor: float) -> Tensor:
+    """(phi - epsilon) / max(epsilon, floor), bounded to [-1, 1]; [Z]."""
+    return ((phi - epsilon) / max(epsilon, floor)).clamp(-1.0, 1.0)
+
+
+def multiplier_step(mu: Tensor, error: Tensor, lr: float, scale: Tensor | float = 1.0) -> Tensor:
+    """mu <- mu + lr * sigma'(0) * scale * e, e the relative excess of phi over epsilon
+    (:func:`relative_excess`, bounded to [-1, 1]): more imitation weight past epsilon.
+
+    The Lagrangian's own gradient in mu is sigma'(mu) (phi - epsilon). Its factor sigma'(mu)
+    vanishes at both ends, so a weight that reached 0.01 or 0.99 stays there for tens of
+    iterations whatever the KL does (measured on the walker demo: a skill held at w 0.99 and
+    KL 0.03 for 15 iterations, another at w 0.06 and KL 1.2-1.3 for 8). The step here fixes
+    that factor at sigma'(0) = 1/4, a preconditioned step with the same fixed point
+    (phi = epsilon); the error is scaled by epsilon and bounded, so that one spike of the KL
+    (9 nats at epsilon 1, seen in an early iteration) moves mu by at most lr / 4; ``scale``
+    [Z] is each skill's step size (:func:`step_scale`).
+    """
+    return mu + lr * 0.25 * scale * error
+
+
+STEP_SHRINK, STEP_GROW = 0.5, 1.2
+"""Rprop's factors (Riedmiller and Braun, 1993)."""
+
+
+def step_scale(scale: Tensor, error: Tensor, last_error: Tensor | None) -> Tensor:
+    """Each skill's multiplier step size, in (0, 1]: halved when its error changed sign since
+    the last iteration (the step overshot the boundary), else grown by 1.2 up to 1. A skill
+    whose KL jumps between far below and far above epsilon from one weight to the next
+    (measured on the walker and quadruped demos: 0.1 <-> 4 nats at epsilon 1) otherwise
+    swings between the two for ever."""
+    if last_error is None:
+        return scale
+    flipped = error * last_error < 0
+    return torch.where(flipped, scale * STEP_SHRINK, (scale * STEP_GROW).clamp(max=1.0))

@@ -29,7 +29,13 @@ import npcskills
 from npcskills import rundir
 from npcskills.errors import Diverged, Interrupted, UserError
 from npcskills.fileio import file_sha256, finite_for_json
-from npcskills.train.config import TrainConfig, check_data_paths, load_config, to_dict
+from npcskills.train.config import (
+    CONSTRAINT_TOLERANCE,
+    TrainConfig,
+    check_data_paths,
+    load_config,
+    to_dict,
+)
 
 __all__ = ["Diverged", "Interrupted", "RunResult", "skills_table", "train"]
 
@@ -342,8 +348,19 @@ def _train_in(
         save()
         log("interrupted by the user; checkpoint written")
         raise Interrupted(run_dir)
+    if trainer.algorithm.doi_loop:
+        for z, it in enumerate(trainer.ratio_iteration.tolist()):
+            if 0 <= it < len(trainer.history) - 1:
+                kl = [trainer.history[i][f"train/kl/{z}"] for i in (-1, it)]
+                log(f"skill {z}: KL {kl[0]:.3f} at the last iteration is above "
+                    f"{CONSTRAINT_TOLERANCE:g} x epsilon; its policy trains on the ratios of "
+                    f"iteration {it} (KL {kl[1]:.3f}), its last within")
+    selection = None
+    if config.policy_selection_episodes and trainer.policy_snapshots:
+        selection = select_policies(config, data, trainer, log)
     wall = previous_seconds + time.perf_counter() - started
     summary = build_summary(config, data, trainer, wall, run_dir)
+    summary["policy_selection"] = selection
     rundir.write_policies(run_dir, saved_policies(config, data, trainer))
     rundir.write_ratios(run_dir, ratios_of(trainer))
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
@@ -375,13 +392,10 @@ def build_summary(
     with torch.no_grad():
         phi = trainer.kl_estimates()  # unclipped: the constraint as it stands
         used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on, [Z, R]
-        n_rows = trainer.n
-        eta = used[:, : trainer.n].exp().numpy()  # [Z, N], the offline rows
-        eta = eta / eta.mean(axis=1, keepdims=True)  # weighted means over the offline rows
-        ess = dice.effective_sample_size(used[:, :n_rows])  # of the rows BC trains on
+        ess = dice.effective_sample_size(used[:, : trainer.n])  # of the rows BC trains on
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
-    means = weighted_column_means(eta, raw)  # [Z, D]
+    means = skill_style_means(trainer, raw)  # [Z, D]
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
 
@@ -425,6 +439,10 @@ def build_summary(
         "kl_within_eps": within,
         "constraints_met": None if within is None else all(within),
         "imitation_weights": [float(v) for v in trainer.ratio_weights],
+        # the loop iteration whose ratios each skill's policy trained on: the last, or the
+        # skill's last iterate within 1.1 epsilon when the last was above (docs/method.md)
+        "ratio_iteration": [int(v) for v in trainer.ratio_iteration]
+        if trainer.algorithm.doi_loop else None,
         "ratio_l1_pairwise": dice.pairwise_l1(used, trainer.log_count),
         "effective_sample_size": [float(v) for v in ess],
         "discriminator": {
@@ -453,6 +471,55 @@ def build_summary(
     }
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
+
+
+def skill_style_means(trainer: Any, raw: np.ndarray) -> np.ndarray:
+    """Every skill's weighted mean of every observation column, [Z, D]: the weights BC trains
+    on (clipped when ``log_ratio_clip`` is set), over the offline rows."""
+    import torch
+
+    with torch.no_grad():
+        used = trainer.weight_log_ratios(trainer.log_eta)[:, : trainer.n]  # [Z, N]
+        eta = used.exp().numpy()
+    return weighted_column_means(eta / eta.mean(axis=1, keepdims=True), raw)
+
+
+def select_policies(config: TrainConfig, data: Any, trainer: Any, log: _Log) -> dict[str, Any]:
+    """Per skill, the snapshot of the policy phase that its rollouts rate best
+    (npcskills/train/selection.py); the trainer's policies become the chosen ones. Returns
+    the record for ``summary.json``."""
+    from npcskills.envs import character_class
+    from npcskills.evaluate.evaluation import TorchSkill
+    from npcskills.train.networks import TanhGaussianPolicies
+    from npcskills.train.selection import select
+
+    assert config.character is not None
+    saved = saved_policies(config, data, trainer)  # the inputs' normalisation and the bounds
+    columns = np.asarray(data.diversity_columns)
+
+    def source(state: dict[str, Any], z: int) -> TorchSkill:
+        net = TanhGaussianPolicies.from_state(
+            config.skills, trainer.policy_width, trainer.unit_actions.width,
+            config.policy_layers(), state,
+        )
+        return TorchSkill(saved, net, z)
+
+    expert = character_class(config.character).traces_task_metric(data.traces)
+    composed, record = select(
+        config.character,
+        trainer.policy_snapshots,
+        source,
+        styles=skill_style_means(trainer, data.dataset.observations)[:, columns],
+        style_names=list(data.diversity_features),
+        style_std=np.asarray(data.obs_std, dtype=np.float64)[columns],
+        expert_task=expert,
+        episodes=config.policy_selection_episodes,
+        seed=config.seed,
+        log=lambda line: log(line),
+    )
+    trainer.policies.load_state_dict(composed)
+    log(f"policy selection: chose the snapshots at steps {record['chosen_step']}")
+    return record
 
 
 def weighted_column_means(
@@ -484,11 +551,6 @@ def ratios_of(trainer: Any) -> rundir.Ratios:
         absorbing_count=int(trainer.absorbing),
         reward_expert=trainer.reward_expert[:, :n].numpy(),
     )
-
-
-CONSTRAINT_TOLERANCE = 1.1
-"""A skill's constraint counts as met when its unclipped phi_z <= 1.1 epsilon: the multiplier
-step reacts to the excess after it happens, so the last iterate can sit a little above."""
 
 
 def constraint_check(config: TrainConfig, phi: list[float], loop: bool) -> list[bool] | None:

@@ -23,10 +23,11 @@ from torch import Tensor, nn
 from npcskills.stacking import episode_steps, frame_rows
 from npcskills.train import dice
 from npcskills.train.algorithms import ALGORITHMS, PHASES
-from npcskills.train.config import TrainConfig
+from npcskills.train.config import CONSTRAINT_TOLERANCE, TrainConfig
 from npcskills.train.data import PreparedData
 from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
 from npcskills.train.rows import Rows, affine, in_chunks
+from npcskills.train.selection import snapshot_steps
 
 __all__ = ["PHASES", "SkillTrainer", "StepReport", "TrainingDiverged", "kmeans_labels"]
 
@@ -101,16 +102,27 @@ class SkillTrainer:
         self.mu = torch.full((z,), float(config.mu_init))  # [Z], the logit of w in use
         self.mu_integral = self.mu.clone()  # [Z], the gradient-step (integral) part of mu
         self.last_error: Tensor | None = None  # [Z], (phi - eps) / eps of the last iteration
+        self.mu_scale = torch.ones(z)  # [Z], each multiplier's step size (dice.step_scale)
         r = self.rows
         self.reward_expert = torch.zeros(self.members, r)  # [M, R], R_E(s) = D(Pi_E(s))
         self.log_eta_expert = torch.zeros(self.members, r)  # [M, R]
         self.log_eta = torch.zeros(z, r)  # [Z, R], unclipped
         self.ratio_weights = self.imitation_weights().clone()  # [Z], the w behind log_eta
+        # each skill's last loop iterate within its budget: the fall-back of _settle
+        self.feasible_log_eta: Tensor | None = None  # [Z, R], rows valid where iteration >= 0
+        self.feasible_iteration = torch.full((z,), -1, dtype=torch.int64)  # [Z]
+        self.feasible_weight = torch.zeros(z)  # [Z]
+        self.ratio_iteration = torch.full((z,), -1, dtype=torch.int64)  # [Z], behind log_eta
         self.phase, self.step, self.iteration = self.algorithm.phases[0], 0, 0
         self.expert_accuracy = math.nan
         self.history: list[dict[str, float]] = []
         self.skill_labels: Tensor | None = None  # [N] k-means partition, for skill_init
         self._reward: Tensor | None = None  # [Z, N] Phase-1 reward, derived, not saved
+        # snapshots of the policies for selection by rollouts (npcskills/train/selection.py)
+        self.snapshot_marks = (
+            snapshot_steps(config.policy_steps) if config.policy_selection_episodes else ()
+        )
+        self.policy_snapshots: dict[int, dict[str, Tensor]] = {}
         self._recent: list[float] = []
 
     def _policy_input_rows(self, ds: Any, data: PreparedData) -> None:
@@ -235,6 +247,7 @@ class SkillTrainer:
                 self._enter_next()
             elif self.phase == "loop":
                 if self.iteration >= c.outer_iterations:
+                    self._settle()
                     self._enter_next()
                 elif self.step < c.value_steps:
                     self._report(self._value_step(), on_step)
@@ -253,6 +266,10 @@ class SkillTrainer:
             elif self.phase == "policy":
                 if self.step < c.policy_steps:
                     self._report(self._policy_step(), on_step)
+                    if self.step in self.snapshot_marks:
+                        self.policy_snapshots[self.step] = {
+                            k: v.detach().clone() for k, v in self.policies.state_dict().items()
+                        }
                     continue
                 self._enter_next()
             on_boundary()
@@ -396,8 +413,9 @@ class SkillTrainer:
         """log eta over the whole dataset for every member of ``module``; [members, R]."""
         v = self._chunked(lambda s: self._values_of(module, s), self.value_in)
         v_next = self._chunked(lambda s: self._values_of(module, s), self.value_next_in)
-        e = dice.advantages(reward, v, v_next, self.not_done, self.config.gamma)
-        return dice.log_ratios(e, self.log_count)
+        # in place: at 10M rows every [Z, N] temporary is 200 MB (benchmarks/big_data.py)
+        e = dice.advantages(reward, v, v_next, self.not_done, self.config.gamma, inplace=True)
+        return dice.log_ratios(e, self.log_count, inplace=True)
 
     def weight_log_ratios(self, log_eta: Tensor) -> Tensor:
         """The log-weights that the skill discriminator, k-means and BC use: ``log_eta``
@@ -530,23 +548,49 @@ class SkillTrainer:
         phi = self.kl_estimates()
         # recorded before the multiplier step: the weights beside phi are those behind it
         self.history.append(self.iteration_metrics(phi))
+        self.ratio_iteration.fill_(self.iteration)
+        ok = phi <= CONSTRAINT_TOLERANCE * self.config.epsilon  # [Z]
+        if bool(ok.any()):
+            if self.feasible_log_eta is None:
+                self.feasible_log_eta = self.log_eta.clone()
+            else:
+                self.feasible_log_eta[ok] = self.log_eta[ok]
+            self.feasible_iteration[ok] = self.iteration
+            self.feasible_weight[ok] = self.ratio_weights[ok]
         if self.config.imitation_weight is None:
             self._multiplier_step(phi)
         self.iteration += 1
         self.step = 0
         self._reward = None
 
+    @torch.no_grad()
+    def _settle(self) -> None:
+        """At the loop's end, a skill above CONSTRAINT_TOLERANCE x epsilon falls back to its
+        last iterate within the budget (its ratios and the weight behind them), when it had
+        one. The multipliers do not always settle: on the walker demo one skill's KL swung
+        0.06 <-> 7.8 between consecutive iterations to the end (docs/method.md, "The
+        multiplier step", before the step sizes adapted); keeping a feasible iterate is the
+        usual answer of constrained optimisation to iterates that oscillate about the
+        boundary."""
+        phi = self.kl_estimates()
+        back = (phi > CONSTRAINT_TOLERANCE * self.config.epsilon) & (self.feasible_iteration >= 0)
+        if bool(back.any()):
+            assert self.feasible_log_eta is not None
+            self.log_eta[back] = self.feasible_log_eta[back]
+            self.ratio_weights[back] = self.feasible_weight[back]
+            self.ratio_iteration[back] = self.feasible_iteration[back]
+        self.feasible_log_eta = None  # [Z, R] freed before the policies train
+
     def _multiplier_step(self, phi: Tensor) -> None:
-        """The PID Lagrangian (Stooke, Achiam and Abbeel, ICML 2020) in logit space: the
-        integral is the gradient step of docs/method.md, the proportional and derivative
-        terms act on the relative excess (phi - eps) / eps. With the plain step alone the
-        integral winds down while the skills are still alike (phi << eps) and then climbs
-        back too slowly once they separate: on the runner at eps 0.25 the weights fell to
-        0.06 and the KL ended at 0.44-0.78 after 12 iterations (docs/method.md)."""
+        """The preconditioned, bounded step of ``dice.multiplier_step`` with each skill's
+        adaptive step size (the integral), plus the PID Lagrangian's proportional and
+        derivative terms (Stooke, Achiam and Abbeel, ICML 2020) on the same relative excess
+        (docs/method.md, "The multiplier step")."""
         c = self.config
-        integral = dice.multiplier_step(self.mu_integral, phi, c.epsilon, c.lr_mu)
+        error = dice.relative_excess(phi, c.epsilon, EPSILON_FLOOR)  # [Z]
+        self.mu_scale = dice.step_scale(self.mu_scale, error, self.last_error)
+        integral = dice.multiplier_step(self.mu_integral, error, c.lr_mu, self.mu_scale)
         self.mu_integral = integral.clamp(-MU_LIMIT, MU_LIMIT)
-        error = (phi - c.epsilon) / max(c.epsilon, EPSILON_FLOOR)  # [Z]
         rise = (error - self.last_error).clamp_min(0) if self.last_error is not None else 0.0
         self.last_error = error
         mu = self.mu_integral + c.mu_kp * error + c.mu_kd * rise
@@ -611,6 +655,7 @@ class SkillTrainer:
             "mu": self.mu,
             "mu_integral": self.mu_integral,
             "last_error": self.last_error,
+            "mu_scale": self.mu_scale,
             "reward_expert": self.reward_expert,
             "log_eta_expert": self.log_eta_expert,
             "log_eta": self.log_eta,
@@ -622,6 +667,11 @@ class SkillTrainer:
             "history": self.history,
             "recent": self._recent,
             "skill_labels": self.skill_labels,
+            "policy_snapshots": self.policy_snapshots,
+            "feasible_log_eta": self.feasible_log_eta,
+            "feasible_iteration": self.feasible_iteration,
+            "feasible_weight": self.feasible_weight,
+            "ratio_iteration": self.ratio_iteration,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -643,6 +693,7 @@ class SkillTrainer:
         self.mu = state["mu"]
         self.mu_integral = state["mu_integral"]
         self.last_error = state["last_error"]
+        self.mu_scale = state.get("mu_scale", torch.ones_like(self.mu))
         self.reward_expert = state["reward_expert"]
         self.log_eta_expert = state["log_eta_expert"]
         self.log_eta = state["log_eta"]
@@ -652,6 +703,11 @@ class SkillTrainer:
         self.history = list(state["history"])
         self._recent = list(state["recent"])
         self.skill_labels = state["skill_labels"]
+        self.policy_snapshots = dict(state.get("policy_snapshots", {}))
+        self.feasible_log_eta = state.get("feasible_log_eta")
+        for key in ("feasible_iteration", "feasible_weight", "ratio_iteration"):
+            if key in state:
+                setattr(self, key, state[key])
         self._reward = None
 
 

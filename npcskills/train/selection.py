@@ -1,0 +1,138 @@
+"""Policy selection by rollouts: each skill's policy is the snapshot of the policy phase that
+keeps the task in the character's simulator and moves most like its own ratios.
+
+Weighted BC fits the same weighted data about equally well offline from any start and at
+any late step, yet closed-loop behaviour differs widely between such fits. Measured on the
+walker demo's ratios (docs/method.md, "Policy extraction"): refitting the policies with
+another seed moved one skill's forward speed from 0.54 +- 0.43 to 0.86 +- 0.01, and the
+snapshots of one fit at 3000, 4000, 5000 and 6000 steps gave another skill 0.93, 0.91, 0.69
+and 0.87. Rolling the snapshots out picks among fits the offline loss cannot tell apart.
+
+The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E episodes each:
+
+1. a snapshot *keeps the task* when none of its episodes ends in a fall and its mean task
+   metric is at least :data:`TASK_SHARE` x the expert traces' (the sweep's rule);
+2. among those, the one whose rollouts' diversity-feature means lie nearest the skill's
+   offline weighted means (``summary.json`` ``style``): the largest deviation over the
+   features, in offline standard deviations;
+3. when none keeps the task: the fewest falls, then the highest task metric.
+
+The episodes come from seed stream :data:`SELECTION_STREAM` (``rollout.run_episodes``):
+no evaluation seed reaches them. A run from files has no simulator and keeps the last step's
+policies; so does a run with ``policy_selection_episodes: 0``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import Tensor
+
+SNAPSHOT_FRACTIONS = (1 / 2, 2 / 3, 5 / 6, 1.0)
+"""Where in the policy phase the snapshots are taken (the last is the end)."""
+SELECTION_STREAM = 0x5E1EC7
+"""The selection's seed stream (``npcskills.data.collect.episode_seeds``)."""
+TASK_SHARE = 0.9
+"""A snapshot keeps the task at or above this share of the expert traces' task metric."""
+
+State = dict[str, Tensor]
+
+
+def snapshot_steps(policy_steps: int) -> tuple[int, ...]:
+    """The policy steps after which a snapshot is kept, ascending (none for 0 steps)."""
+    if policy_steps <= 0:
+        return ()
+    return tuple(sorted({max(1, round(policy_steps * f)) for f in SNAPSHOT_FRACTIONS}))
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One snapshot of one skill, as its rollouts scored it."""
+
+    step: int
+    task_metric: float
+    falls: int
+    style_distance: float  # max over diversity features of |rollout - offline| / offline std
+    keeps_task: bool
+
+
+def pick(candidates: Sequence[Candidate]) -> int:
+    """The index of the chosen candidate (the module docstring's rule; ties: the later)."""
+    order = range(len(candidates) - 1, -1, -1)  # later snapshots first among equals
+    keeping = [i for i in order if candidates[i].keeps_task]
+    if keeping:
+        return min(keeping, key=lambda i: candidates[i].style_distance)
+    return min(order, key=lambda i: (candidates[i].falls, -candidates[i].task_metric))
+
+
+def compose(snapshots: Mapping[int, State], chosen: Sequence[int]) -> State:
+    """One ensemble state whose member z is member z of snapshot ``chosen[z]`` (every
+    parameter of the policies carries the skill as its first dimension)."""
+    first = snapshots[chosen[0]]
+    return {
+        key: torch.stack([snapshots[step][key][z] for z, step in enumerate(chosen)])
+        for key in first
+    }
+
+
+def select(
+    character: str,
+    snapshots: Mapping[int, State],
+    skill_source: Callable[[State, int], Any],
+    styles: NDArray[np.float64],
+    style_names: Sequence[str],
+    style_std: NDArray[np.float64],
+    expert_task: float | None,
+    episodes: int,
+    seed: int,
+    log: Callable[[str], None] = lambda line: None,
+) -> tuple[State, dict[str, Any]]:
+    """Roll out every snapshot of every skill and compose the chosen ones.
+
+    ``skill_source(state, z)`` makes skill z of the policies with weights ``state`` a
+    rollout policy; ``styles`` [Z, F] are the skills' offline weighted means of
+    ``style_names``, ``style_std`` [F] the offline data's spread of them; ``expert_task``
+    None (traces without the task's features): no task share is asked, only no falls.
+    Returns the composed state and the record ``summary.json`` keeps.
+    """
+    from npcskills import envs
+    from npcskills.rollout import feature_means, run_episodes
+
+    names = envs.character_class(character).observation_names
+    bar = -np.inf if expert_task is None else TASK_SHARE * expert_task
+    skills = styles.shape[0]
+    table: list[list[Candidate]] = [[] for _ in range(skills)]
+    for step, state in sorted(snapshots.items()):
+        for z in range(skills):
+            eps = run_episodes(character, skill_source(state, z), episodes, seed,
+                               stream=SELECTION_STREAM)
+            means = feature_means(eps, names, style_names)
+            rolled = np.array([means[f] for f in style_names])
+            task = float(np.mean([e.task_metric for e in eps]))
+            falls = int(sum(e.fell for e in eps))
+            table[z].append(Candidate(
+                step=step,
+                task_metric=task,
+                falls=falls,
+                style_distance=float(np.max(np.abs(rolled - styles[z]) / style_std)),
+                keeps_task=falls == 0 and task >= bar,
+            ))
+        log(f"policy selection: snapshot at step {step} rolled out "
+            f"({episodes} episodes per skill)")
+    chosen = [table[z][pick(table[z])].step for z in range(skills)]
+    record = {
+        "episodes": episodes,
+        "seed": seed,
+        "stream": SELECTION_STREAM,
+        "snapshots": sorted(snapshots),
+        "task_share": TASK_SHARE,
+        "expert_task_metric": expert_task,
+        "chosen_step": chosen,
+        "candidates": [[asdict(c) for c in row] for row in table],
+    }
+    return compose(snapshots, chosen), record
