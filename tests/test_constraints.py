@@ -75,7 +75,9 @@ def test_a_skill_above_its_budget_falls_back_to_its_last_iterate_within(
     assert fell_back, [[r[f"train/kl/{z}"] for z in range(3)] for r in rows]  # it is exercised
     log = (tmp_path / "run" / rundir.LOG).read_text()
     for z in fell_back:
-        assert f"skill {z}: KL " in log and "its policy trains on the ratios of iteration" in log
+        it = summary["ratio_iteration"][z]
+        assert f"skill {z}: KL " in log
+        assert f"its policy trains on the ratios of loop iteration {it + 1}/6" in log
 
 
 def test_oscillating_multipliers_are_reported_and_warned(
