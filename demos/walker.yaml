@@ -20,6 +20,11 @@ data:
 # one skill barely moved (task 0.13 against the expert's 0.89) and another ended at 1.2
 # epsilon with an effective sample size of 155 (docs/method.md, "Terminals").
 expert_features: [torso_vx, torso_vy]
+# The styles are posture: how high the torso rides and how it pitches. Adding the knees'
+# angles (front_left_knee_angle, hind_left_knee_angle: crouch front and back) was tried on
+# this config: the skills' successor features spread further (158.9 against 95.2), but one
+# skill stalled in some episodes (0.70 +- 0.31 of the expert's 0.89 m/s) and the skills were
+# told apart less often in rollouts (identifiability 0.74 against 0.94; eval seed 123).
 diversity_features: [torso_height, torso_pitch]
 hidden: [128, 128]
 batch_size: 512

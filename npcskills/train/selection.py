@@ -11,7 +11,8 @@ and 0.87. Rolling the snapshots out picks among fits the offline loss cannot tel
 The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E episodes each:
 
 1. a snapshot *keeps the task* when none of its episodes ends in a fall and its mean task
-   metric is at least :data:`TASK_SHARE` x the expert traces' (the sweep's rule);
+   metric is at least :data:`TASK_SHARE` x the expert traces' (0.9: above the 0.8 of the
+   sweep's rule and of the closed-loop bars, since a few episodes estimate it with noise);
 2. among those, the one whose rollouts' diversity-feature means lie nearest the skill's
    offline weighted means (``summary.json`` ``style``): the largest deviation over the
    features, in offline standard deviations;
