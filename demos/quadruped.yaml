@@ -22,11 +22,6 @@ outer_iterations: 18
 value_steps: 300
 skill_steps: 100
 policy_steps: 6000
-# Each skill keeps the snapshot of its policy (of 4 taken in the second half of BC) that
-# keeps the task and moves most like its ratios in 5 rollouts per snapshot, from seeds no
-# evaluation draws (docs/method.md, "Policy extraction"): BC fits that the offline loss
-# cannot tell apart differ in closed loop. 0 turns it off; a run from files has no simulator.
-policy_selection_episodes: 5
 policy_hidden: [256, 256]
 lr_mu: 10.0
 # One skill's ratios concentrated on a few samples (effective sample size 3114 of 75k) and its

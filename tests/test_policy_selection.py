@@ -75,6 +75,11 @@ def test_a_run_keeps_per_skill_the_snapshot_its_rollouts_chose(
     for z, step in enumerate(record["chosen_step"]):
         for key, value in saved.items():
             assert torch.equal(value[z], snaps[step][key][z]), (z, step, key)
+    # selection only chooses: the same run without it trains exactly the last snapshot
+    off = write_config(tmp_path / "off.yaml", cache, policy_steps=40)
+    train(off, out=tmp_path / "off", quiet=True)
+    plain = rundir.load_completed(tmp_path / "off").policies.state_dict
+    assert all(torch.equal(plain[k], snaps[40][k]) for k in plain)
     # the record is plain JSON, and a second run with the same seed chooses the same
     again = train(config, out=tmp_path / "again", quiet=True).summary["policy_selection"]
     assert json.loads(json.dumps(record)) == again

@@ -7,6 +7,8 @@ walker demo's ratios (docs/method.md, "Policy extraction"): refitting the polici
 another seed moved one skill's forward speed from 0.54 +- 0.43 to 0.86 +- 0.01, and the
 snapshots of one fit at 3000, 4000, 5000 and 6000 steps gave another skill 0.93, 0.91, 0.69
 and 0.87. Rolling the snapshots out picks among fits the offline loss cannot tell apart.
+On the demos' final trainings it did not help (docs/method.md, "Policy extraction"), so it is
+off by default and in the demos.
 
 The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E episodes each:
 
