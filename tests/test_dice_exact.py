@@ -525,3 +525,19 @@ def test_phase0_at_default_settings_recovers_the_exact_expert_ratios(
     assert rel < 0.05, f"mean relative error {rel:.3f} (uniform weights: {uniform:.3f})"
     kl_ours, kl_exact = (float((x * np.log(x)).mean()) for x in (ours, exact))
     assert abs(kl_ours - kl_exact) < 0.1 * kl_exact, f"KL {kl_ours:.4f} vs exact {kl_exact:.4f}"
+
+
+def test_the_in_place_ratio_pass_gives_the_same_bits() -> None:
+    """The full-dataset pass writes e and log eta over its own buffers (no [Z, N]
+    temporaries at 10M rows); the figures must not move by a single bit."""
+    gen = torch.Generator().manual_seed(0)
+    reward, value, next_value = (torch.randn(3, 5000, generator=gen) for _ in range(3))
+    not_done = (torch.rand(5000, generator=gen) > 0.01).float()
+    log_count = torch.zeros(5000)
+    log_count[-1] = 4.0  # an absorbing row standing for e^4 rows
+    e = dice.advantages(reward, value, next_value, not_done, 0.99)
+    e_inplace = dice.advantages(reward, value, next_value.clone(), not_done, 0.99, inplace=True)
+    assert torch.equal(e, e_inplace)
+    for counts in (None, log_count):
+        assert torch.equal(dice.log_ratios(e, counts),
+                           dice.log_ratios(e.clone(), counts, inplace=True))
