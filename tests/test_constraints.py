@@ -77,7 +77,7 @@ def test_a_skill_above_its_budget_falls_back_to_its_last_iterate_within(
     for z in fell_back:
         it = summary["ratio_iteration"][z]
         assert f"skill {z}: KL " in log
-        assert f"its policy trains on the ratios of loop iteration {it + 1}/6" in log
+        assert f"its policy trains on the ratios of iteration {it + 1} of 6" in log
 
 
 def test_oscillating_multipliers_are_reported_and_warned(

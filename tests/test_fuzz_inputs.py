@@ -96,6 +96,8 @@ def test_every_numeric_bound_is_enforced_at_its_edges(key: str, inputs: Path) ->
     from npcskills.train.config import config_from_dict, load_config, to_dict
 
     base = to_dict(load_config(inputs / "cfg.yaml"))
+    if key == "policy_selection_episodes":  # rollouts need a character (its own check)
+        base["character"] = "runner"
     bound = BOUNDS[key]
     is_int = isinstance(_get(base, key), int) or key in ("hidden", "policy_hidden")
     step = 1 if is_int else 1e-6

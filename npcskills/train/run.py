@@ -354,7 +354,7 @@ def _train_in(
                 kl = [trainer.history[i][f"train/kl/{z}"] for i in (-1, it)]
                 log(f"skill {z}: KL {kl[0]:.3f} at the last iteration is above "
                     f"{CONSTRAINT_TOLERANCE:g} x epsilon; its policy trains on the ratios of "
-                    f"loop iteration {it + 1}/{config.outer_iterations} (KL {kl[1]:.3f}), its "
+                    f"iteration {it + 1} of {config.outer_iterations} (KL {kl[1]:.3f}), its "
                     "last within")
     selection = None
     if config.policy_selection_episodes and trainer.policy_snapshots:
