@@ -1,0 +1,498 @@
+"""A body we did not build: Gymnasium's own ``HalfCheetah-v5``, end to end from files.
+
+Issue 8, item 6. Nothing here touches the simulator's code; the trainer never sees it.
+
+1. **Scripted expert**: an open-loop gait, per joint
+   ``a_j(t) = clip(A_j sin(2 pi f t + phi_j) + b_j, -1, 1)``, found by a *small random
+   search* (``--candidates`` parameter draws from a fixed seed, each scored by its mean
+   forward speed, ``info["x_velocity"]``, over two episodes; a draw that pitches the torso
+   past 90 degrees is discarded). Its action is a function of time, not of the state: the
+   case in which weighted BC was seen to settle into a slower gait in closed loop.
+2. **Files in the documented formats** (docs/data-formats.md), ``env: null``, a game's own
+   logs: an offline dataset of other gaits of the same family (the expert's gait with action
+   noise, slower variants of it, gaits of random parameters, some with action noise) and
+   random play (uniform random actions); expert traces of the expert's states only.
+   Observation names are HalfCheetah's documented observation (``qpos[1:]`` then ``qvel``);
+   action names are the model's actuators, bounds the env's action space.
+3. **Training from the files alone** (``character: null``): DOI and the SMODICE baseline
+   through ``npcskills.train.run.train``, then the ONNX export.
+4. **Driving HalfCheetah-v5 through onnxruntime alone**: :mod:`npcskills.runtime` (numpy and
+   onnxruntime) opens the export folder; the asset's metadata says which features it reads,
+   in which order, over how many frames (``SkillController``), and the action names and
+   units. Gymnasium's observation is matched to the asset's by name. Per skill: forward
+   speed and flips (``rooty`` past 90 degrees at any time of an episode), on reset seeds
+   disjoint from every seed the files were made with.
+5. **Identifiability**: :func:`npcskills.evaluate.metrics.identifiability` on each episode's
+   mean diversity features, in the offline data's standard deviations.
+
+Prints JSON (also written to ``OUT/result.json``) with the bars: every DOI skill at least
+0.7x the scripted expert's forward speed, identifiability at least 0.8.
+
+    python benchmarks/gymnasium_body.py [--out DIR] [--history K] [--policy-steps N]
+        [--expert-features vx ...] [--diversity-features rootz rooty ...] [--quick]
+
+``--quick`` shrinks everything (a few steps of everything; seconds) for the test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+from npcskills.exporters.onnx import export  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from npcskills.data.dataset import OfflineDataset  # noqa: E402
+from npcskills.data.traces import ExpertTraces  # noqa: E402
+from npcskills.evaluate.metrics import identifiability  # noqa: E402
+from npcskills.fileio import atomic_write_text  # noqa: E402
+from npcskills.runtime import SkillSet  # noqa: E402
+from npcskills.train.run import train  # noqa: E402
+
+ENV_ID = "HalfCheetah-v5"
+OBS_NAMES: tuple[str, ...] = (
+    "rootz", "rooty", "bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot",
+    "vx", "vz", "rooty_vel", "bthigh_vel", "bshin_vel", "bfoot_vel",
+    "fthigh_vel", "fshin_vel", "ffoot_vel",
+)
+"""HalfCheetah-v5's documented observation, in its order: ``qpos[1:]`` (the torso's height
+and pitch, then the six joint angles) and ``qvel`` (the torso's x, z and pitch velocities,
+then the joints')."""
+PITCH = OBS_NAMES.index("rooty")
+VELOCITIES = OBS_NAMES[8:]
+"""The default expert features: forward speed is the task, and the other velocities are the
+gait's rhythm; a discriminator on ``vx`` alone could not tell the expert from slower gaits of
+its family (its ratios put a third of their weight on the expert's episodes). The postures
+(``rootz``, ``rooty``, the joint angles) are left to the skills to differ in."""
+FLIP_ANGLE = math.pi / 2
+"""A flip: the torso pitched past 90 degrees (issue 8)."""
+
+SEARCH_SEED = 0
+"""The random search's parameter draws (fixed: the expert is reproducible)."""
+SEARCH_RESETS = (0, 1)
+DATA_SEED0, TRACE_SEED0, EVAL_SEED0 = 10_000, 20_000, 90_000
+"""First reset seed of the offline episodes, the expert traces and the evaluation; episode i
+of each uses ``SEED0 + i`` (disjoint as long as each has fewer than 10,000 episodes)."""
+BARS = {"doi_speed_vs_expert": 0.7, "identifiability": 0.8}
+
+
+@dataclass(frozen=True)
+class Gait:
+    """An open-loop gait: per joint ``clip(amp sin(2 pi freq t + phase) + bias, -1, 1)``."""
+
+    freq: float  # Hz
+    amp: tuple[float, ...]  # (A,)
+    phase: tuple[float, ...]  # (A,) radians
+    bias: tuple[float, ...]  # (A,)
+
+    @staticmethod
+    def draw(rng: np.random.Generator, joints: int) -> Gait:
+        return Gait(float(rng.uniform(1.0, 4.0)), tuple(rng.uniform(0.2, 1.0, joints)),
+                    tuple(rng.uniform(0.0, 2 * math.pi, joints)),
+                    tuple(rng.uniform(-0.3, 0.3, joints)))
+
+    def slower(self, rng: np.random.Generator) -> Gait:
+        """A variant of this gait with a lower cadence and smaller strides."""
+        return Gait(self.freq * float(rng.uniform(0.5, 0.9)),
+                    tuple(np.asarray(self.amp) * rng.uniform(0.5, 0.9, len(self.amp))),
+                    self.phase, self.bias)
+
+    def action(self, t: float) -> NDArray[np.float64]:
+        a = np.asarray(self.amp) * np.sin(2 * math.pi * self.freq * t + np.asarray(self.phase))
+        out: NDArray[np.float64] = np.clip(a + np.asarray(self.bias), -1.0, 1.0)
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"freq_hz": round(self.freq, 4), "amp": [round(x, 4) for x in self.amp],
+                "phase": [round(x, 4) for x in self.phase],
+                "bias": [round(x, 4) for x in self.bias]}
+
+
+@dataclass
+class Episode:
+    """One episode: ``states`` (T+1, D) from the reset on, ``actions`` (T, A), speeds (T,)."""
+
+    states: NDArray[np.float64]
+    actions: NDArray[np.float64]
+    x_velocity: NDArray[np.float64]
+
+    @property
+    def speed(self) -> float:
+        return float(self.x_velocity.mean())
+
+    @property
+    def flipped(self) -> bool:
+        return bool(np.any(np.abs(self.states[:, PITCH]) > FLIP_ANGLE))
+
+
+def _mujoco_warning(message: str) -> None:
+    """MuJoCo's warnings, except its note that Gymnasium's half_cheetah.xml uses the
+    deprecated ``settotalmass`` (not ours to fix; by default MuJoCo prints it and appends it
+    to ``MUJOCO_LOG.TXT`` in the working directory on every model compile)."""
+    if "settotalmass" not in message:
+        warnings.warn(f"MuJoCo: {message}", stacklevel=2)
+
+
+def make_env(steps: int) -> gym.Env[Any, Any]:
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_mujoco_warning)
+    try:
+        env = gym.make(ENV_ID, max_episode_steps=steps)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    structure = env.unwrapped.observation_structure  # type: ignore[attr-defined]
+    if structure != {"skipped_qpos": 1, "qpos": 8, "qvel": 9}:
+        raise RuntimeError(f"{ENV_ID}'s observation is laid out as {structure}, not as the "
+                           f"documented qpos[1:] + qvel that OBS_NAMES names")
+    return env
+
+
+def action_names(env: gym.Env[Any, Any]) -> tuple[str, ...]:
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    return tuple(model.actuator(i).name for i in range(model.nu))
+
+
+def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = None,
+            noise: float = 0.0, rng: np.random.Generator | None = None) -> Episode:
+    """Play ``gait`` (None: uniform random actions) from ``env.reset(seed=seed)``; Gaussian
+    action noise of std ``noise`` (clipped to the bounds) from ``rng``."""
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    space = env.action_space
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)  # type: ignore[attr-defined]
+    dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
+    obs, _ = env.reset(seed=seed)
+    states, actions, vx = [np.asarray(obs, np.float64)], [], []
+    for t in range(steps):
+        a = rng.uniform(low, high) if gait is None else gait.action(t * dt)
+        if noise > 0:
+            a = a + rng.normal(0.0, noise, a.shape)
+        a = np.clip(a, low, high)
+        obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
+        states.append(np.asarray(obs, np.float64))
+        actions.append(a)
+        vx.append(float(info["x_velocity"]))
+        if terminated or truncated:
+            break
+    return Episode(np.array(states), np.array(actions), np.array(vx))
+
+
+def search_expert(env: gym.Env[Any, Any], candidates: int, steps: int) -> tuple[Gait, list[Gait]]:
+    """The small random search: ``candidates`` draws, the fastest that never flips (its
+    slower of two episodes counts). Returns it and every draw (the dataset reuses them)."""
+    rng = np.random.default_rng(SEARCH_SEED)
+    joints = env.action_space.shape[0]  # type: ignore[index]
+    best, best_speed, draws = None, -math.inf, []
+    for _ in range(candidates):
+        gait = Gait.draw(rng, joints)
+        draws.append(gait)
+        episodes = [rollout(env, s, steps, gait) for s in SEARCH_RESETS]
+        speed = min(e.speed for e in episodes)
+        if not any(e.flipped for e in episodes) and speed > best_speed:
+            best, best_speed = gait, speed
+    if best is None:
+        raise RuntimeError(f"every one of {candidates} gaits flipped; draw more")
+    return best, draws
+
+
+def offline_episodes(env: gym.Env[Any, Any], expert: Gait, draws: Sequence[Gait],
+                     episodes: int, steps: int) -> tuple[list[Episode], list[str]]:
+    """The offline data's mix (no labels reach the trainer): 10% the expert's gait with
+    action noise 0, 0.1 or 0.2; 30% slower variants of it (noise up to 0.2); 35% gaits of the
+    search's random draws (half with noise 0.2); the rest random play."""
+    rng = np.random.default_rng([DATA_SEED0, episodes])
+    out, kinds = [], []
+    counts = {"expert_noisy": round(0.10 * episodes), "expert_slower": round(0.30 * episodes),
+              "random_gait": round(0.35 * episodes)}
+    counts["random_play"] = episodes - sum(counts.values())
+    i = 0
+    for kind, count in counts.items():
+        for j in range(count):
+            seed = DATA_SEED0 + i
+            if kind == "expert_noisy":
+                ep = rollout(env, seed, steps, expert, (0.0, 0.1, 0.2)[j % 3], rng)
+            elif kind == "expert_slower":
+                ep = rollout(env, seed, steps, expert.slower(rng), float(rng.uniform(0, 0.2)), rng)
+            elif kind == "random_gait":
+                ep = rollout(env, seed, steps, draws[j % len(draws)], 0.2 * (j % 2), rng)
+            else:
+                ep = rollout(env, seed, steps, None, 0.0, rng)
+            out.append(ep)
+            kinds.append(kind)
+            i += 1
+    return out, kinds
+
+
+def write_dataset(path: Path, episodes: Sequence[Episode], kinds: Sequence[str],
+                  env: gym.Env[Any, Any], dt: float) -> OfflineDataset:
+    """The offline dataset (docs/data-formats.md): built through the loader's checks."""
+    obs = np.concatenate([e.states[:-1] for e in episodes]).astype(np.float32)
+    nxt = np.concatenate([e.states[1:] for e in episodes]).astype(np.float32)
+    act = np.concatenate([e.actions for e in episodes]).astype(np.float32)
+    ids = np.concatenate([np.full(len(e.actions), i) for i, e in enumerate(episodes)])
+    timeouts = np.zeros(len(obs), bool)
+    timeouts[np.cumsum([len(e.actions) for e in episodes]) - 1] = True  # the time limit
+    space = env.action_space
+    meta = {
+        "env": None, "observation_names": list(OBS_NAMES),
+        "action_names": list(action_names(env)),
+        "action_low": [float(x) for x in space.low],  # type: ignore[attr-defined]
+        "action_high": [float(x) for x in space.high],  # type: ignore[attr-defined]
+        "control_dt": dt, "behaviour": "gaits_and_random_play", "seed": DATA_SEED0,
+        "source": f"gymnasium {gym.__version__} {ENV_ID}",
+        "episode_behaviours": list(kinds),
+    }
+    data = OfflineDataset.from_arrays(
+        {"observations": obs, "actions": act, "next_observations": nxt,
+         "terminals": np.zeros(len(obs), bool), "timeouts": timeouts, "episode_ids": ids},
+        meta, where=str(path))
+    data.save(path)
+    return data
+
+
+def write_traces(path: Path, episodes: Sequence[Episode], dt: float) -> ExpertTraces:
+    """The expert traces: states only (every state, the last included), one id an episode."""
+    obs = np.concatenate([e.states for e in episodes]).astype(np.float32)
+    ids = np.concatenate([np.full(len(e.states), i) for i, e in enumerate(episodes)])
+    traces = ExpertTraces.from_arrays(
+        obs, OBS_NAMES, ids, {"env": None, "control_dt": dt, "behaviour": "scripted_gait",
+                              "seed": TRACE_SEED0}, where=str(path))
+    traces.save(path)
+    return traces
+
+
+def drive(export_dir: Path, env: gym.Env[Any, Any], seeds: Sequence[int],
+          steps: int) -> list[list[Episode]]:
+    """Every exported skill in ``env``, through onnxruntime and the assets' metadata alone:
+    the controller picks the features the asset names out of Gymnasium's observation (named
+    by :data:`OBS_NAMES`) and stacks its ``obs.history`` frames; the actions are put in the
+    env's actuator order by name. Returns, per skill, one episode per seed."""
+    skills = SkillSet.load(export_dir)
+    env_actions = action_names(env)
+    out = []
+    for policy in skills.skills:
+        missing = sorted(set(env_actions) - set(policy.action_names))
+        if missing:
+            raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
+        order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
+        controller = policy.controller(1, OBS_NAMES)
+        episodes = []
+        for seed in seeds:
+            obs, _ = env.reset(seed=seed)
+            controller.reset()
+            states, actions, vx = [np.asarray(obs, np.float64)], [], []
+            for _ in range(steps):
+                a = controller(np.asarray(obs, np.float32))[order]
+                obs, _, terminated, truncated, info = env.step(a)
+                states.append(np.asarray(obs, np.float64))
+                actions.append(a)
+                vx.append(float(info["x_velocity"]))
+                if terminated or truncated:
+                    break
+            episodes.append(Episode(np.array(states), np.array(actions), np.array(vx)))
+        out.append(episodes)
+    return out
+
+
+def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.Namespace,
+                    quick: bool) -> dict[str, Any]:
+    """The config the trainer reads: the files only, no character."""
+    sizes: dict[str, Any] = (
+        {"hidden": [16], "policy_hidden": [16], "batch_size": 32, "discriminator_steps": 4,
+         "expert_value_steps": 4, "skill_init_steps": 2, "outer_iterations": 1,
+         "value_steps": 2, "skill_steps": 2, "policy_steps": 4}
+        if quick else
+        {"hidden": [128, 128], "policy_hidden": [256, 256], "batch_size": 512,
+         "discriminator_steps": 500, "expert_value_steps": 1000, "skill_init_steps": 200,
+         "outer_iterations": 18, "value_steps": 300, "skill_steps": 100,
+         "policy_steps": args.policy_steps})
+    return {
+        "algorithm": algorithm, "skills": args.skills, "epsilon": args.epsilon,
+        "seed": args.train_seed,
+        "character": None, "data": {"dataset": str(dataset), "traces": str(traces)},
+        "expert_features": list(args.expert_features),
+        "diversity_features": list(args.diversity_features),
+        "policy_features": list(args.policy_features) if args.policy_features else None,
+        "history": args.history, **sizes,
+        # no gradient penalty on the state discriminator: with the default (10, a Lipschitz
+        # bound in normalised units) its logits spanned only about 2.5 between the expert's
+        # states and random play, the expert ratios put 33-44% of their weight on the expert's
+        # own episodes and the skills' forward speed fell to 0.1-0.5x; without it 90%
+        # (docs/evaluation.md, "A body we did not build", lists every setting tried)
+        "gradient_penalty": 0.0,
+        **dict(_setting(item) for item in args.set),
+    }
+
+
+def _setting(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--set``: a further config key (docs/training.md), VALUE as YAML."""
+    key, _, value = item.partition("=")
+    return key, yaml.safe_load(value)
+
+
+def normalised_means(episodes: Sequence[Sequence[Episode]], columns: list[int],
+                     mean: NDArray[np.floating], std: NDArray[np.floating]) -> list[NDArray[Any]]:
+    """Per skill (E, |Dv|): each episode's mean diversity features, in offline stds."""
+    return [np.array([(e.states[:, columns].mean(axis=0) - mean) / std for e in skill])
+            for skill in episodes]
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    quick = args.quick
+    steps = 20 if quick else args.steps
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env(steps)
+    dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
+    walls: dict[str, float] = {}
+
+    started = time.perf_counter()
+    expert, draws = search_expert(env, 3 if quick else args.candidates, steps)
+    walls["search_s"] = time.perf_counter() - started
+
+    started = time.perf_counter()
+    episodes, kinds = offline_episodes(env, expert, draws, 4 if quick else args.episodes, steps)
+    data = write_dataset(out / "offline.npz", episodes, kinds, env, dt)
+    n_traces = 2 if quick else args.trace_episodes
+    expert_eps = [rollout(env, TRACE_SEED0 + i, steps, expert) for i in range(n_traces)]
+    write_traces(out / "expert.npz", expert_eps, dt)
+    walls["write_files_s"] = time.perf_counter() - started
+
+    eval_seeds = [EVAL_SEED0 + i for i in range(2 if quick else args.eval_episodes)]
+    started = time.perf_counter()
+    expert_eval = [rollout(env, s, steps, expert) for s in eval_seeds]
+    random_eval = [rollout(env, s, steps, None) for s in eval_seeds]
+    walls["drive_expert_and_random_s"] = time.perf_counter() - started
+    expert_speed = statistics.median(e.speed for e in expert_eval)
+
+    div_cols = [OBS_NAMES.index(n) for n in args.diversity_features]
+    div_mean = data.observations[:, div_cols].mean(axis=0)
+    div_std = np.maximum(data.observations[:, div_cols].std(axis=0), 1e-6)
+    result: dict[str, Any] = {
+        "env": f"{ENV_ID} (gymnasium {gym.__version__})", "quick": quick,
+        "control_dt": dt, "episode_steps": steps,
+        "expert": {"how": f"open-loop per-joint sinusoids, the fastest of a small random "
+                          f"search ({len(draws)} draws, seed {SEARCH_SEED}, no flip allowed)",
+                   "gait": expert.to_json(),
+                   "forward_speed": round(expert_speed, 3),
+                   "forward_speed_per_episode": [round(e.speed, 3) for e in expert_eval],
+                   "flips": sum(e.flipped for e in expert_eval)},
+        "random_play": {"forward_speed": round(statistics.median(e.speed for e in random_eval), 3),
+                        "flips": sum(e.flipped for e in random_eval)},
+        "files": {"dataset_transitions": data.size, "dataset_episodes": data.num_episodes,
+                  "trace_episodes": n_traces,
+                  "trace_states": sum(len(e.states) for e in expert_eps)},
+        "eval_seeds": [eval_seeds[0], eval_seeds[-1]],
+        "config": {"skills": args.skills, "epsilon": args.epsilon, "history": args.history,
+                   "policy_features": args.policy_features or "all",
+                   "policy_steps": args.policy_steps, "set": list(args.set),
+                   "expert_features": list(args.expert_features),
+                   "diversity_features": list(args.diversity_features)},
+        "algorithms": {},
+    }
+    for algorithm in args.algorithms:
+        config_path = out / f"{algorithm}.yaml"
+        atomic_write_text(config_path, yaml.safe_dump(
+            training_config(out / "offline.npz", out / "expert.npz", algorithm, args, quick),
+            sort_keys=False))
+        run_dir = out / f"run-{algorithm}"
+        started = time.perf_counter()
+        trained = train(config_path, out=run_dir, quiet=True)
+        walls[f"train_{algorithm}_s"] = time.perf_counter() - started
+        started = time.perf_counter()
+        export(run_dir, run_dir / "onnx")
+        walls[f"export_{algorithm}_s"] = time.perf_counter() - started
+        started = time.perf_counter()
+        skills = drive(run_dir / "onnx", env, eval_seeds, steps)
+        walls[f"drive_{algorithm}_s"] = time.perf_counter() - started
+        speeds = [statistics.median(e.speed for e in skill) for skill in skills]
+        ident = identifiability(normalised_means(skills, div_cols, div_mean, div_std))
+        result["algorithms"][algorithm] = {
+            "run_dir": str(run_dir),
+            "constraints_met": trained.summary.get("constraints_met"),
+            "skills": [{
+                "forward_speed": round(speed, 3),
+                "vs_expert": round(speed / expert_speed, 3) if expert_speed > 0 else None,
+                "flips": sum(e.flipped for e in skill),
+                "diversity_means": [round(float(x), 3)
+                                    for x in np.mean([e.states[:, div_cols].mean(axis=0)
+                                                      for e in skill], axis=0)],
+            } for speed, skill in zip(speeds, skills)],
+            "skill_identifiability": ident,
+        }
+    walls = {k: round(v, 2) for k, v in walls.items()}
+    result["wall_seconds"] = walls
+    doi = result["algorithms"].get("doi")
+    if doi is not None:
+        worst = min(s["vs_expert"] or 0.0 for s in doi["skills"])
+        ident = doi["skill_identifiability"]
+        result["bars"] = {
+            "every DOI skill >= 0.7x the expert's forward speed": {
+                "measured_worst": worst, "met": worst >= BARS["doi_speed_vs_expert"]},
+            "DOI identifiability >= 0.8": {
+                "measured": ident,
+                "met": ident is not None and ident >= BARS["identifiability"]},
+        }
+    result["note"] = ("medians over the evaluation episodes; wall times on a shared, loaded "
+                      "machine move with its load")
+    atomic_write_text(out / "result.json", json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/gymnasium_body"))
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, for the test")
+    parser.add_argument("--candidates", type=int, default=200, help="random-search draws")
+    parser.add_argument("--steps", type=int, default=200, help="control steps an episode")
+    parser.add_argument("--episodes", type=int, default=120, help="offline episodes")
+    parser.add_argument("--trace-episodes", type=int, default=10)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--train-seed", type=int, default=0)
+    parser.add_argument("--skills", type=int, default=3)
+    parser.add_argument("--epsilon", type=float, default=0.5)
+    parser.add_argument("--history", type=int, default=1)
+    parser.add_argument("--policy-steps", type=int, default=6000)
+    parser.add_argument("--expert-features", nargs="+", default=list(VELOCITIES),
+                        help="default: every velocity (the gait's pace and rhythm)")
+    parser.add_argument("--diversity-features", nargs="+", default=["rootz", "rooty"])
+    parser.add_argument("--policy-features", nargs="+", default=None,
+                        help="what each policy reads (default: every observation name)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="any further config key (the trainer checks its bound)")
+    parser.add_argument("--algorithms", nargs="+", default=["doi", "smodice"],
+                        choices=["doi", "smodice"])
+    args = parser.parse_args(argv)
+    if any("=" not in item for item in args.set):
+        parser.error("--set takes KEY=VALUE")
+    for name in [*args.expert_features, *args.diversity_features, *(args.policy_features or [])]:
+        if name not in OBS_NAMES:
+            parser.error(f"{name}: not one of HalfCheetah's observation names "
+                         f"({', '.join(OBS_NAMES)})")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    result = run(parse(argv))
+    json.dump(result, sys.stdout, indent=2)
+    print()
+
+
+if __name__ == "__main__":
+    main()
