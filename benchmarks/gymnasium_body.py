@@ -44,7 +44,7 @@ import statistics
 import sys
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,7 +63,7 @@ from npcskills.data.dataset import OfflineDataset  # noqa: E402
 from npcskills.data.traces import ExpertTraces  # noqa: E402
 from npcskills.evaluate.metrics import identifiability  # noqa: E402
 from npcskills.fileio import atomic_write_text  # noqa: E402
-from npcskills.runtime import SkillSet  # noqa: E402
+from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
 from npcskills.train.run import train  # noqa: E402
 
 ENV_ID = "HalfCheetah-v5"
@@ -169,21 +169,13 @@ def action_names(env: gym.Env[Any, Any]) -> tuple[str, ...]:
     return tuple(model.actuator(i).name for i in range(model.nu))
 
 
-def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = None,
-            noise: float = 0.0, rng: np.random.Generator | None = None) -> Episode:
-    """Play ``gait`` (None: uniform random actions) from ``env.reset(seed=seed)``; Gaussian
-    action noise of std ``noise`` (clipped to the bounds) from ``rng``."""
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    space = env.action_space
-    low, high = space.low.astype(np.float64), space.high.astype(np.float64)  # type: ignore[attr-defined]
-    dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
+def play(env: gym.Env[Any, Any], seed: int, steps: int,
+         choose: Callable[[int, NDArray[np.float64]], NDArray[Any]]) -> Episode:
+    """One episode from ``env.reset(seed=seed)``; ``choose(t, obs)`` gives each action."""
     obs, _ = env.reset(seed=seed)
     states, actions, vx = [np.asarray(obs, np.float64)], [], []
     for t in range(steps):
-        a = rng.uniform(low, high) if gait is None else gait.action(t * dt)
-        if noise > 0:
-            a = a + rng.normal(0.0, noise, a.shape)
-        a = np.clip(a, low, high)
+        a = np.asarray(choose(t, states[-1]), np.float64)
         obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
         states.append(np.asarray(obs, np.float64))
         actions.append(a)
@@ -191,6 +183,25 @@ def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = N
         if terminated or truncated:
             break
     return Episode(np.array(states), np.array(actions), np.array(vx))
+
+
+def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = None,
+            noise: float = 0.0, rng: np.random.Generator | None = None) -> Episode:
+    """Play ``gait`` (None: uniform random actions) from ``env.reset(seed=seed)``; Gaussian
+    action noise of std ``noise`` (clipped to the bounds) from ``rng``."""
+    generator = rng if rng is not None else np.random.default_rng(seed)
+    space = env.action_space
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)  # type: ignore[attr-defined]
+    dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
+
+    def choose(t: int, _: NDArray[np.float64]) -> NDArray[np.float64]:
+        a = generator.uniform(low, high) if gait is None else gait.action(t * dt)
+        if noise > 0:
+            a = a + generator.normal(0.0, noise, a.shape)
+        out: NDArray[np.float64] = np.clip(a, low, high)
+        return out
+
+    return play(env, seed, steps, choose)
 
 
 def search_expert(env: gym.Env[Any, Any], candidates: int, steps: int) -> tuple[Gait, list[Gait]]:
@@ -283,31 +294,27 @@ def drive(export_dir: Path, env: gym.Env[Any, Any], seeds: Sequence[int],
     the controller picks the features the asset names out of Gymnasium's observation (named
     by :data:`OBS_NAMES`) and stacks its ``obs.history`` frames; the actions are put in the
     env's actuator order by name. Returns, per skill, one episode per seed."""
-    skills = SkillSet.load(export_dir)
     env_actions = action_names(env)
-    out = []
-    for policy in skills.skills:
-        missing = sorted(set(env_actions) - set(policy.action_names))
-        if missing:
-            raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
-        order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
-        controller = policy.controller(1, OBS_NAMES)
-        episodes = []
-        for seed in seeds:
-            obs, _ = env.reset(seed=seed)
-            controller.reset()
-            states, actions, vx = [np.asarray(obs, np.float64)], [], []
-            for _ in range(steps):
-                a = controller(np.asarray(obs, np.float32))[order]
-                obs, _, terminated, truncated, info = env.step(a)
-                states.append(np.asarray(obs, np.float64))
-                actions.append(a)
-                vx.append(float(info["x_velocity"]))
-                if terminated or truncated:
-                    break
-            episodes.append(Episode(np.array(states), np.array(actions), np.array(vx)))
-        out.append(episodes)
-    return out
+    return [_drive_skill(policy, env, env_actions, seeds, steps)
+            for policy in SkillSet.load(export_dir).skills]
+
+
+def _drive_skill(policy: SkillPolicy, env: gym.Env[Any, Any], env_actions: Sequence[str],
+                 seeds: Sequence[int], steps: int) -> list[Episode]:
+    missing = sorted(set(env_actions) - set(policy.action_names))
+    if missing:
+        raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
+    order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
+    controller = policy.controller(1, OBS_NAMES)
+
+    def choose(_: int, obs: NDArray[np.float64]) -> NDArray[np.float32]:
+        return controller(obs.astype(np.float32))[order]
+
+    episodes = []
+    for seed in seeds:
+        controller.reset()  # zero-filled history at each episode's start
+        episodes.append(play(env, seed, steps, choose))
+    return episodes
 
 
 def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.Namespace,
