@@ -204,33 +204,40 @@ def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = N
     return play(env, seed, steps, choose)
 
 
-def search_expert(env: gym.Env[Any, Any], candidates: int, steps: int) -> tuple[Gait, list[Gait]]:
+def search_expert(env: gym.Env[Any, Any], candidates: int,
+                  steps: int) -> tuple[Gait, list[Gait], list[Gait]]:
     """The small random search: ``candidates`` draws, the fastest that never flips (its
-    slower of two episodes counts). Returns it and every draw (the dataset reuses them)."""
+    slower of two episodes counts). Returns it, every draw, and the other draws that never
+    flip from the fastest down (the dataset reuses them)."""
     rng = np.random.default_rng(SEARCH_SEED)
     joints = env.action_space.shape[0]  # type: ignore[index]
-    best, best_speed, draws = None, -math.inf, []
+    draws, scored = [], []
     for _ in range(candidates):
         gait = Gait.draw(rng, joints)
         draws.append(gait)
         episodes = [rollout(env, s, steps, gait) for s in SEARCH_RESETS]
-        speed = min(e.speed for e in episodes)
-        if not any(e.flipped for e in episodes) and speed > best_speed:
-            best, best_speed = gait, speed
-    if best is None:
+        if not any(e.flipped for e in episodes):
+            scored.append((min(e.speed for e in episodes), len(scored), gait))
+    if not scored:
         raise RuntimeError(f"every one of {candidates} gaits flipped; draw more")
-    return best, draws
+    ranked = [gait for _, _, gait in sorted(scored, key=lambda x: (-x[0], x[1]))]
+    return ranked[0], draws, ranked[1:]
 
 
 def offline_episodes(env: gym.Env[Any, Any], expert: Gait, draws: Sequence[Gait],
-                     episodes: int, steps: int) -> tuple[list[Episode], list[str]]:
+                     episodes: int, steps: int,
+                     runner_ups: Sequence[Gait] = ()) -> tuple[list[Episode], list[str]]:
     """The offline data's mix (no labels reach the trainer): 10% the expert's gait with
-    action noise 0, 0.1 or 0.2; 30% slower variants of it (noise up to 0.2); 35% gaits of the
-    search's random draws (half with noise 0.2); the rest random play."""
+    action noise 0, 0.1 or 0.2; 30% slower variants of it (noise up to 0.2); with
+    ``runner_ups``, 15% those gaits (the search's next fastest; noise 0 or 0.1) and 20%
+    gaits of the search's random draws, else 35% of these (half with noise 0.2); the rest
+    random play."""
     rng = np.random.default_rng([DATA_SEED0, episodes])
     out, kinds = [], []
-    counts = {"expert_noisy": round(0.10 * episodes), "expert_slower": round(0.30 * episodes),
-              "random_gait": round(0.35 * episodes)}
+    counts = {"expert_noisy": round(0.10 * episodes), "expert_slower": round(0.30 * episodes)}
+    if runner_ups:
+        counts["runner_up"] = round(0.15 * episodes)
+    counts["random_gait"] = round((0.20 if runner_ups else 0.35) * episodes)
     counts["random_play"] = episodes - sum(counts.values())
     i = 0
     for kind, count in counts.items():
@@ -240,6 +247,9 @@ def offline_episodes(env: gym.Env[Any, Any], expert: Gait, draws: Sequence[Gait]
                 ep = rollout(env, seed, steps, expert, (0.0, 0.1, 0.2)[j % 3], rng)
             elif kind == "expert_slower":
                 ep = rollout(env, seed, steps, expert.slower(rng), float(rng.uniform(0, 0.2)), rng)
+            elif kind == "runner_up":
+                ep = rollout(env, seed, steps, runner_ups[j % len(runner_ups)], 0.1 * (j % 2),
+                             rng)
             elif kind == "random_gait":
                 ep = rollout(env, seed, steps, draws[j % len(draws)], 0.2 * (j % 2), rng)
             else:
@@ -370,11 +380,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     walls: dict[str, float] = {}
 
     started = time.perf_counter()
-    expert, draws = search_expert(env, 3 if quick else args.candidates, steps)
+    expert, draws, ranked = search_expert(env, 3 if quick else args.candidates, steps)
     walls["search_s"] = time.perf_counter() - started
 
     started = time.perf_counter()
-    episodes, kinds = offline_episodes(env, expert, draws, 4 if quick else args.episodes, steps)
+    episodes, kinds = offline_episodes(env, expert, draws, 4 if quick else args.episodes, steps,
+                                       ranked[: args.runner_ups])
     data = write_dataset(out / "offline.npz", episodes, kinds, env, dt)
     n_traces = 2 if quick else args.trace_episodes
     expert_eps = [rollout(env, TRACE_SEED0 + i, steps, expert) for i in range(n_traces)]
@@ -409,6 +420,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "config": {"skills": args.skills, "epsilon": args.epsilon, "history": args.history,
                    "policy_features": args.policy_features or "all",
                    "policy_steps": args.policy_steps, "set": list(args.set),
+                   "runner_ups": args.runner_ups,
                    "expert_features": list(args.expert_features),
                    "diversity_features": list(args.diversity_features)},
         "algorithms": {},
@@ -469,6 +481,8 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--candidates", type=int, default=200, help="random-search draws")
     parser.add_argument("--steps", type=int, default=200, help="control steps an episode")
     parser.add_argument("--episodes", type=int, default=120, help="offline episodes")
+    parser.add_argument("--runner-ups", type=int, default=0,
+                        help="the search's next-fastest gaits that go into the offline data")
     parser.add_argument("--trace-episodes", type=int, default=10)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--train-seed", type=int, default=0)

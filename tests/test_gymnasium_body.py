@@ -49,7 +49,7 @@ def test_files_are_a_games_data_in_the_documented_formats(quick: tuple[Path, dic
         assert "actions" not in raw.files  # states only
     # the traces are the expert's gait, replayed from the same seed
     env = gb.make_env(20)
-    expert, _ = gb.search_expert(env, 3, 20)
+    expert, _, _ = gb.search_expert(env, 3, 20)
     again = gb.rollout(env, gb.TRACE_SEED0, 20, expert)
     np.testing.assert_allclose(traces.observations[:21], again.states, atol=1e-6)
     assert result["expert"]["gait"] == expert.to_json()
