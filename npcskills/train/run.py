@@ -361,7 +361,7 @@ def _train_in(
         selection = select_policies(config, data, trainer, log)
     wall = previous_seconds + time.perf_counter() - started
     summary = build_summary(config, data, trainer, wall, run_dir)
-    summary["policy_selection"] = selection
+    summary["policy_selection"] = None if selection is None else finite_for_json(selection)
     rundir.write_policies(run_dir, saved_policies(config, data, trainer))
     rundir.write_ratios(run_dir, ratios_of(trainer))
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
@@ -516,7 +516,7 @@ def select_policies(config: TrainConfig, data: Any, trainer: Any, log: _Log) -> 
         expert_task=expert,
         episodes=config.policy_selection_episodes,
         seed=config.seed,
-        log=lambda line: log(line),
+        log=log,
     )
     trainer.policies.load_state_dict(composed)
     log(f"policy selection: chose the snapshots at steps {record['chosen_step']}")
