@@ -9,6 +9,7 @@ Then, unless ``--skip-demos``, every demo config is trained end to end (data col
 included unless cached) and its wall time reported.
 
     python benchmarks/train_throughput.py [--skills 5] [--steps 100] [--skip-demos]
+        [--demos quadruped]    # only these demos' wall times (the quadruped's goal: 600 s)
 """
 
 from __future__ import annotations
@@ -122,12 +123,18 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
     return result
 
 
-def demo_wall_times() -> dict[str, float]:
+DEMO_WALL_GOAL_SECONDS = {"quadruped": 600.0}
+"""Issue 8: the quadruped demo trains in at most 10 minutes on 2 cores."""
+
+
+def demo_wall_times(names: list[str] | None = None) -> dict[str, float]:
     from npcskills.train.run import train
 
     times = {}
     with tempfile.TemporaryDirectory() as out:
         for config in sorted(DEMOS.glob("*.yaml")):
+            if names and config.stem not in names:
+                continue
             start = time.perf_counter()
             train(config, out=Path(out) / config.stem, quiet=True)
             times[config.stem] = round(time.perf_counter() - start, 1)
@@ -147,11 +154,18 @@ def main() -> None:
         help="hidden widths to measure (256 is the published size)",
     )
     parser.add_argument("--skip-demos", action="store_true")
+    parser.add_argument("--demos", nargs="+", help="train only these demos (default: all)")
     args = parser.parse_args()
     report: dict[str, object] = {"benchmark": "train_throughput", "threads": 1}
     report["steps"] = [measure(args.skills, args.steps, args.repeats, h) for h in args.hidden]
     if not args.skip_demos:
-        report["demo_wall_seconds"] = demo_wall_times()
+        walls = demo_wall_times(args.demos)
+        report["demo_wall_seconds"] = walls
+        report["demo_wall_goal_seconds"] = DEMO_WALL_GOAL_SECONDS
+        report["demo_wall_goal_met"] = {
+            name: walls[name] <= goal for name, goal in DEMO_WALL_GOAL_SECONDS.items()
+            if name in walls
+        }
     print(json.dumps(report, indent=2))
 
 
