@@ -1,6 +1,8 @@
 # The walker: 5 gaits that keep the expert's forward speed but differ in body height and posture.
 algorithm: doi
 skills: 5
+# epsilon 1.5 was tried: the closest pair of skills moved apart (0.22 offline std against
+# 0.14) but one skill leaned forward and fell in 8 and 7 of 10 episodes (eval seeds 123, 7).
 epsilon: 1.0
 seed: 0
 character: walker

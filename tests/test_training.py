@@ -377,21 +377,15 @@ def test_training_does_not_read_the_behaviour_labels(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-14: epsilon 0.25 is met (KL 0.24-0.26) but epsilon 2 is not: "
-    "KL 2.3-3.2 with these settings, 1.3-4.6 (one skill at ESS 77) with the plain step; the "
-    "first multiplier step drops the weights to 0.009 and sigma'(mu) then barely moves them "
-    "(docs/method.md, 'The multiplier step'); open in issue 8",
-)
 def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: Path) -> None:
     """The runner demo (demos/runner.yaml) at two budgets: after the loop every KL estimate is
     within 1.1 epsilon, and the looser budget buys more diverse skills (pairwise ratio L1).
     Policies are not trained (they do not enter either figure). About 10 minutes on 2 cores.
 
-    A budget as tight as 0.25 needs the PID terms and more iterations than the demo's 12
-    (measured: the plain step ended at KL 0.44-0.78 after 12 iterations; mu_kp = mu_kd = 0.5
-    with 30 iterations at 0.24-0.26; docs/method.md, "Constraints")."""
+    Until the multiplier step was preconditioned (docs/method.md, "The multiplier step") this
+    failed at epsilon 2 (KL 2.3-3.2 with these settings): the first step dropped the weights
+    to 0.009 and sigma'(mu) then barely moved them. It passes since (measured 2026-12-15,
+    15 minutes on 2 loaded cores)."""
     from npcskills.train.run import train
 
     summaries = {}
