@@ -121,12 +121,12 @@ class TrainConfig:
     (docs/method.md, "The multiplier step")."""
     mu_kp: float = 0.0
     """Proportional gain of the multipliers (a PID Lagrangian, Stooke et al. 2020): the
-    imitation logit is mu_z + mu_kp (phi_z - epsilon) / epsilon, so a skill past its budget
+    imitation logit is mu_z + mu_kp e_z (e_z as in ``lr_mu``), so a skill past its budget
     gets more weight at once, not only after its integral has climbed back (0, the default:
     the step alone; docs/method.md says what was measured)."""
     mu_kd: float = 0.0
-    """Derivative gain: mu_kd times the rise of (phi_z - epsilon) / epsilon since the last
-    iteration (rises only), damping an overshoot before it happens (0: off)."""
+    """Derivative gain: mu_kd times the rise of e_z since the last iteration (rises only),
+    damping an overshoot before it happens (0: off)."""
     mu_init: float = 0.0
     """Initial mu_z (sigma(0) = 0.5 weight on imitation)."""
     imitation_weight: float | None = None
