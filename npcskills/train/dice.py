@@ -116,9 +116,10 @@ def multiplier_step(mu: Tensor, error: Tensor, lr: float, scale: Tensor | float 
     (:func:`relative_excess`, bounded to [-1, 1]): more imitation weight past epsilon.
 
     The Lagrangian's own gradient in mu is sigma'(mu) (phi - epsilon). Its factor sigma'(mu)
-    vanishes at both ends, so a weight that reached 0.01 or 0.99 stays there for tens of
-    iterations whatever the KL does (measured on the walker demo: a skill held at w 0.99 and
-    KL 0.03 for 15 iterations, another at w 0.06 and KL 1.2-1.3 for 8). The step here fixes
+    vanishes at both ends, so a weight that reached 0.01 or 0.99 stays there for many
+    iterations whatever the KL does (measured on the walker demo, 18 iterations: a skill held
+    at w 0.97-0.99 from iteration 4 to the end with KL 0.01-0.03 from iteration 6, another at
+    w 0.05-0.09 and KL 1.21-1.28 for the last 5). The step here fixes
     that factor at sigma'(0) = 1/4, a preconditioned step with the same fixed point
     (phi = epsilon); the error is scaled by epsilon and bounded, so that one spike of the KL
     (9 nats at epsilon 1, seen in an early iteration) moves mu by at most lr / 4; ``scale``
