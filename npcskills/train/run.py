@@ -349,19 +349,19 @@ def _train_in(
         log("interrupted by the user; checkpoint written")
         raise Interrupted(run_dir)
     if trainer.algorithm.doi_loop:
-        for z, it in enumerate(trainer.ratio_iteration.tolist()):
+        for z, it in enumerate(trainer.ratio_iterations()):
             if 0 <= it < len(trainer.history) - 1:
                 kl = [trainer.history[i][f"train/kl/{z}"] for i in (-1, it)]
                 log(f"skill {z}: KL {kl[0]:.3f} at the last iteration is above "
                     f"{CONSTRAINT_TOLERANCE:g} x epsilon; its policy trains on the ratios of "
                     f"iteration {it + 1} of {config.outer_iterations} (KL {kl[1]:.3f}), its "
                     "last within")
-    selection = None
+    summary = build_summary(config, data, trainer, run_dir)  # no figure in it reads policies
+    summary["policy_selection"] = None
     if config.policy_selection_episodes and trainer.policy_snapshots:
-        selection = select_policies(config, data, trainer, log)
-    wall = previous_seconds + time.perf_counter() - started
-    summary = build_summary(config, data, trainer, wall, run_dir)
-    summary["policy_selection"] = None if selection is None else finite_for_json(selection)
+        record = select_policies(config, data, trainer, summary["style"], log)
+        summary["policy_selection"] = finite_for_json(record)
+    summary["wall_seconds"] = previous_seconds + time.perf_counter() - started
     rundir.write_policies(run_dir, saved_policies(config, data, trainer))
     rundir.write_ratios(run_dir, ratios_of(trainer))
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
@@ -378,13 +378,13 @@ def _train_in(
             f"above {CONSTRAINT_TOLERANCE:g} x epsilon {config.epsilon:g} (unclipped KL)",
             warn=True,
         )
-    log(f"completed in {wall:.1f} s")
+    log(f"completed in {summary['wall_seconds']:.1f} s")
     return RunResult(run_dir, summary)
 
 
-def build_summary(
-    config: TrainConfig, data: Any, trainer: Any, wall: float, run_dir: Path
-) -> dict[str, Any]:
+def build_summary(config: TrainConfig, data: Any, trainer: Any, run_dir: Path) -> dict[str, Any]:
+    """Every figure of summary.json but the policy selection and the wall time, which the
+    caller adds once the policies are final."""
     import torch
 
     from npcskills.train import dice
@@ -396,7 +396,8 @@ def build_summary(
         ess = dice.effective_sample_size(used[:, : trainer.n])  # of the rows BC trains on
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
-    means = skill_style_means(trainer, raw)  # [Z, D]
+    eta = used[:, : trainer.n].exp().numpy()  # [Z, N], the offline rows
+    means = weighted_column_means(eta / eta.mean(axis=1, keepdims=True), raw)  # [Z, D]
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
 
@@ -442,8 +443,7 @@ def build_summary(
         "imitation_weights": [float(v) for v in trainer.ratio_weights],
         # the loop iteration whose ratios each skill's policy trained on: the last, or the
         # skill's last iterate within 1.1 epsilon when the last was above (docs/method.md)
-        "ratio_iteration": [int(v) for v in trainer.ratio_iteration]
-        if trainer.algorithm.doi_loop else None,
+        "ratio_iteration": trainer.ratio_iterations() if trainer.algorithm.doi_loop else None,
         "ratio_l1_pairwise": dice.pairwise_l1(used, trainer.log_count),
         "effective_sample_size": [float(v) for v in ess],
         "discriminator": {
@@ -468,26 +468,17 @@ def build_summary(
         },
         "npcskills_version": npcskills.__version__,
         "run_id": run_dir.name,
-        "wall_seconds": wall,
     }
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
 
 
-def skill_style_means(trainer: Any, raw: np.ndarray) -> np.ndarray:
-    """Every skill's weighted mean of every observation column, [Z, D]: the weights BC trains
-    on (clipped when ``log_ratio_clip`` is set), over the offline rows."""
-    import torch
-
-    with torch.no_grad():
-        used = trainer.weight_log_ratios(trainer.log_eta)[:, : trainer.n]  # [Z, N]
-        eta = used.exp().numpy()
-    return weighted_column_means(eta / eta.mean(axis=1, keepdims=True), raw)
-
-
-def select_policies(config: TrainConfig, data: Any, trainer: Any, log: _Log) -> dict[str, Any]:
+def select_policies(
+    config: TrainConfig, data: Any, trainer: Any, styles: list[dict[str, float]], log: _Log
+) -> dict[str, Any]:
     """Per skill, the snapshot of the policy phase that its rollouts rate best
-    (npcskills/train/selection.py); the trainer's policies become the chosen ones. Returns
+    (npcskills/train/selection.py); the trainer's policies become the chosen ones.
+    ``styles``: the summary's per-skill weighted means of the diversity features. Returns
     the record for ``summary.json``."""
     from npcskills.envs import character_class
     from npcskills.evaluate.evaluation import TorchSkill
@@ -496,7 +487,6 @@ def select_policies(config: TrainConfig, data: Any, trainer: Any, log: _Log) -> 
 
     assert config.character is not None
     saved = saved_policies(config, data, trainer)  # the inputs' normalisation and the bounds
-    columns = np.asarray(data.diversity_columns)
 
     def source(state: dict[str, Any], z: int) -> TorchSkill:
         net = TanhGaussianPolicies.from_state(
@@ -510,9 +500,9 @@ def select_policies(config: TrainConfig, data: Any, trainer: Any, log: _Log) -> 
         config.character,
         trainer.policy_snapshots,
         source,
-        styles=skill_style_means(trainer, data.dataset.observations)[:, columns],
+        styles=np.array([[row[f] for f in data.diversity_features] for row in styles]),
         style_names=list(data.diversity_features),
-        style_std=np.asarray(data.obs_std, dtype=np.float64)[columns],
+        style_std=np.asarray(data.obs_std, dtype=np.float64)[data.diversity_columns],
         expert_task=expert,
         episodes=config.policy_selection_episodes,
         seed=config.seed,

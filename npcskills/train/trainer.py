@@ -108,11 +108,9 @@ class SkillTrainer:
         self.log_eta_expert = torch.zeros(self.members, r)  # [M, R]
         self.log_eta = torch.zeros(z, r)  # [Z, R], unclipped
         self.ratio_weights = self.imitation_weights().clone()  # [Z], the w behind log_eta
-        # each skill's last loop iterate within its budget: the fall-back of _settle
-        self.feasible_log_eta: Tensor | None = None  # [Z, R], rows valid where iteration >= 0
-        self.feasible_iteration = torch.full((z,), -1, dtype=torch.int64)  # [Z]
-        self.feasible_weight = torch.zeros(z)  # [Z]
-        self.ratio_iteration = torch.full((z,), -1, dtype=torch.int64)  # [Z], behind log_eta
+        # each skill's ratios at its last loop iterate within budget (the rows of skills
+        # never within are unused): the fall-back of _settle; which iterate, from history
+        self.feasible_log_eta: Tensor | None = None  # [Z, R]
         self.phase, self.step, self.iteration = self.algorithm.phases[0], 0, 0
         self.expert_accuracy = math.nan
         self.history: list[dict[str, float]] = []
@@ -548,20 +546,34 @@ class SkillTrainer:
         phi = self.kl_estimates()
         # recorded before the multiplier step: the weights beside phi are those behind it
         self.history.append(self.iteration_metrics(phi))
-        self.ratio_iteration.fill_(self.iteration)
-        ok = phi <= CONSTRAINT_TOLERANCE * self.config.epsilon  # [Z]
+        ok = torch.tensor(self._within(self.history[-1]))  # [Z], the rule ratio_iterations reads
         if bool(ok.any()):
             if self.feasible_log_eta is None:
                 self.feasible_log_eta = self.log_eta.clone()
             else:
                 self.feasible_log_eta[ok] = self.log_eta[ok]
-            self.feasible_iteration[ok] = self.iteration
-            self.feasible_weight[ok] = self.ratio_weights[ok]
         if self.config.imitation_weight is None:
             self._multiplier_step(phi)
         self.iteration += 1
         self.step = 0
         self._reward = None
+
+    def _within(self, row: dict[str, float]) -> list[bool]:
+        """Per skill, whether a metrics row's KL is within CONSTRAINT_TOLERANCE x epsilon."""
+        bound = CONSTRAINT_TOLERANCE * self.config.epsilon
+        return [row[f"train/kl/{z}"] <= bound for z in range(self.config.skills)]
+
+    def ratio_iterations(self) -> list[int]:
+        """The loop iteration (from 0, as in metrics.jsonl) whose ratios each skill's policy
+        trains on: the last, or, when the last was above budget, the skill's last iteration
+        within it (:meth:`_settle`); -1 before any iteration. Derived from the history."""
+        last = len(self.history) - 1
+        within = [self._within(row) for row in self.history]
+        out = []
+        for z in range(self.config.skills):
+            ok = [i for i in range(last + 1) if within[i][z]]
+            out.append(ok[-1] if last >= 0 and not within[last][z] and ok else last)
+        return out
 
     @torch.no_grad()
     def _settle(self) -> None:
@@ -572,13 +584,12 @@ class SkillTrainer:
         multiplier step", before the step sizes adapted); keeping a feasible iterate is the
         usual answer of constrained optimisation to iterates that oscillate about the
         boundary."""
-        phi = self.kl_estimates()
-        back = (phi > CONSTRAINT_TOLERANCE * self.config.epsilon) & (self.feasible_iteration >= 0)
-        if bool(back.any()):
-            assert self.feasible_log_eta is not None
-            self.log_eta[back] = self.feasible_log_eta[back]
-            self.ratio_weights[back] = self.feasible_weight[back]
-            self.ratio_iteration[back] = self.feasible_iteration[back]
+        last = len(self.history) - 1
+        for z, it in enumerate(self.ratio_iterations()):
+            if it != last:
+                assert self.feasible_log_eta is not None
+                self.log_eta[z] = self.feasible_log_eta[z]
+                self.ratio_weights[z] = self.history[it][f"train/imitation_weight/{z}"]
         self.feasible_log_eta = None  # [Z, R] freed before the policies train
 
     def _multiplier_step(self, phi: Tensor) -> None:
@@ -669,9 +680,6 @@ class SkillTrainer:
             "skill_labels": self.skill_labels,
             "policy_snapshots": self.policy_snapshots,
             "feasible_log_eta": self.feasible_log_eta,
-            "feasible_iteration": self.feasible_iteration,
-            "feasible_weight": self.feasible_weight,
-            "ratio_iteration": self.ratio_iteration,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -705,9 +713,6 @@ class SkillTrainer:
         self.skill_labels = state["skill_labels"]
         self.policy_snapshots = dict(state.get("policy_snapshots", {}))
         self.feasible_log_eta = state.get("feasible_log_eta")
-        for key in ("feasible_iteration", "feasible_weight", "ratio_iteration"):
-            if key in state:
-                setattr(self, key, state[key])
         self._reward = None
 
 
