@@ -115,6 +115,12 @@ class TrainConfig:
     policies (at 1/2, 2/3, 5/6 and the end of the policy phase) and keeps, per skill, the one
     that keeps the task and moves most like its ratios (docs/method.md, "Policy
     extraction"); 0: the last step's policies, as a run from files always has."""
+    policy_skip_terminal_episodes: bool = False
+    """Behaviour cloning gives weight 0 to every row of an episode that ends in a terminal
+    (the ratios and every other phase still see them). Set it where a terminal is a failure,
+    a fall, not a goal: a skill's ratios may put weight on the start of a falling episode,
+    and a policy cloned from it learns the actions that led to the fall (docs/method.md,
+    "Policy extraction")."""
     lr_mu: float = 10.0
     """Gain of the multiplier step mu_z += lr_mu / 4 * s_z * e_z, e_z the KL's excess over
     epsilon relative to epsilon, bounded to [-1, 1], s_z an adaptive step size in (0, 1]
@@ -431,6 +437,9 @@ BOUNDS: dict[str, Bound] = {
     "policy_selection_episodes": Bound(
         "rollouts: 4 snapshots x skills x this many episodes, each a full episode in the "
         "simulator", 0, 100,
+    ),
+    "policy_skip_terminal_episodes": Bound(
+        "a switch; train.log says how many rows it takes out", text="true or false",
     ),
     "lr_mu": Bound(
         "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "

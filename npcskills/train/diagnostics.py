@@ -26,6 +26,13 @@ SHARE_WARNING = 2.0
 TOP_FEATURES = 5
 
 
+def terminal_episode_rows(episode_ids: NDArray[Any], terminals: NDArray[Any]) -> NDArray[np.bool_]:
+    """(N,) the rows of every episode that ends in a terminal."""
+    ids = np.asarray(episode_ids)
+    out: NDArray[np.bool_] = np.isin(ids, ids[np.asarray(terminals, dtype=bool)])
+    return out
+
+
 @dataclass(frozen=True)
 class TerminalRows:
     """Masks over the N offline rows."""
@@ -37,7 +44,7 @@ class TerminalRows:
     def of(cls, episode_ids: NDArray[Any], terminals: NDArray[Any], k: int) -> TerminalRows:
         ids = np.asarray(episode_ids)
         ends = np.flatnonzero(np.asarray(terminals))
-        falling = np.isin(ids, ids[ends])
+        falling = terminal_episode_rows(ids, terminals)
         pre = np.zeros(len(ids), dtype=bool)
         for end in ends:
             start = end

@@ -238,6 +238,11 @@ def _train_in(
         f"{len(data.policy_features)} features x history {data.history}"
     )
     trainer = SkillTrainer(config, data)
+    if trainer.policy_skipped is not None:
+        episodes = int(np.count_nonzero(data.dataset.terminals))  # a terminal ends its episode
+        log(f"behaviour cloning skips the {episodes} episodes that end in a terminal "
+            f"({float(trainer.policy_skipped.float().mean()):.1%} of the rows; "
+            "policy_skip_terminal_episodes)")
     checkpoint = rundir.checkpoint_path(run_dir)
     previous_seconds = 0.0
     if resumed is not None:

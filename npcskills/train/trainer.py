@@ -20,11 +20,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from npcskills.errors import UserError
 from npcskills.stacking import episode_steps, frame_rows
 from npcskills.train import dice
 from npcskills.train.algorithms import ALGORITHMS, PHASES
 from npcskills.train.config import CONSTRAINT_TOLERANCE, TrainConfig
 from npcskills.train.data import PreparedData
+from npcskills.train.diagnostics import terminal_episode_rows
 from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies
 from npcskills.train.rows import Rows, affine, in_chunks
 from npcskills.train.selection import snapshot_steps
@@ -78,6 +80,7 @@ class SkillTrainer:
         z, h = config.skills, list(config.hidden)
         self.n = n
         self._absorbing_rows(ds, data)
+        self.policy_skipped = self._skipped_policy_rows(ds, data)  # [N] bool, or None
         self.members = z if self.algorithm.member_per_skill else 1
         # one state discriminator per expert-value member: smodice's members are independent
         # SMODICE experts from R_E on (own initialisation and minibatches)
@@ -148,6 +151,20 @@ class SkillTrainer:
         frames = self.obs.gather(source.clamp_min(0))[..., self.policy_columns]  # [*S, k, P]
         frames = torch.where((source >= 0)[..., None], frames, self.policy_pad)
         return frames.reshape(*rows.shape, self.policy_width)
+
+    def _skipped_policy_rows(self, ds: Any, data: PreparedData) -> Tensor | None:
+        """The rows behaviour cloning leaves out, [N] bool: with
+        ``policy_skip_terminal_episodes``, every row of an episode that ends in a terminal;
+        None when it is off or nothing terminates."""
+        if not self.config.policy_skip_terminal_episodes:
+            return None
+        skipped = terminal_episode_rows(ds.episode_ids, ds.terminals)
+        if skipped.all():
+            raise UserError(
+                f"{data.dataset_path}: every episode ends in a terminal, so "
+                "'policy_skip_terminal_episodes: true' would leave behaviour cloning no rows"
+            )
+        return torch.from_numpy(skipped) if skipped.any() else None
 
     def _absorbing_rows(self, ds: Any, data: PreparedData) -> None:
         """The value and discriminator data, with terminals made into an absorbing state.
@@ -644,6 +661,8 @@ class SkillTrainer:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
         weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
+        if self.policy_skipped is not None:
+            weights = weights.masked_fill(self.policy_skipped[idx], 0.0)
         log_prob = self.policies.log_prob(self.policy_inputs(idx), self.unit_actions.gather(idx))
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
