@@ -37,5 +37,11 @@ outer_iterations: 18
 value_steps: 300
 skill_steps: 100
 policy_steps: 6000
+# A fall is this character's only terminal, so behaviour cloning leaves the falling episodes
+# out (the ratios still see them): skill 2 puts 9.7% of its weight on them. Measured on this
+# config, eval seeds 123 and 7: falls 0 and 0 in 50 episodes (1 at seed 7 without it); with
+# the phase clock left out of policy_features (history 4), 0 and 0 (2, 2, 10, 0, 0 at seed
+# 123 without it). docs/method.md, "Policy extraction".
+policy_skip_terminal_episodes: true
 policy_hidden: [256, 256]
 lr_mu: 10.0

@@ -372,6 +372,10 @@ def _train_in(
     rundir.write_summary(run_dir, summary)  # last: its presence marks the run completed
     for line in summary["terminal_diagnostics"]["warnings"]:
         log(line, warn=True)
+    if summary["terminal_diagnostics"]["warnings"] and trainer.policy_skipped is not None:
+        log("behaviour cloning left the episodes that end in a terminal out "
+            "(policy_skip_terminal_episodes): the ratios' weight on them did not reach "
+            "the policies")
     if summary["constraints_met"] is False:
         above = [
             f"{z} ({v:.3f})"

@@ -86,6 +86,7 @@ STARTERS: dict[str, Starter] = {
             **_DEMO_TUNING,
             "outer_iterations": 18,
             "policy_steps": 6000,
+            "policy_skip_terminal_episodes": True,
         },
     ),
     "quadruped": Starter(
