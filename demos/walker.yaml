@@ -27,6 +27,17 @@ expert_features: [torso_vx, torso_vy]
 # this config: the skills' successor features spread further (158.9 against 95.2), but one
 # skill stalled in some episodes (0.70 +- 0.31 of the expert's 0.89 m/s) and the skills were
 # told apart less often in rollouts (identifiability 0.74 against 0.94; eval seed 123).
+# These two features hold three postures in the offline data's walking gaits (per-behaviour
+# means of the cached dataset, seed 0): crouched 0.417 m, tall 0.564 m, and expert,
+# high_step, long_stride and quick_steps all at 0.504-0.510 m (within 0.12 offline std);
+# every gait's mean pitch is within 0.003 rad of 0. So five skills that each keep to a gait
+# have two at one posture, and the closest pair of skills differs by 0.13-0.14 std in
+# rollouts: the other gaits differ in stride, cadence and lift, which no state mean shows.
+# Tried: two more styles in the data at the expert's height, nose up and nose down (gait
+# pitch +-0.15 rad aimed at, +0.078 and -0.085 rad held). The closest pair moved apart (0.27
+# and 0.50 std at eval seeds 123 and 7) but a skill fell once at each seed, SF spread fell to
+# 1.44-1.45x SMODICE's (88.3 / 60.7 at seed 123; its members then differed in height) and
+# identifiability to 0.90 and 0.88; the data stayed as it is.
 diversity_features: [torso_height, torso_pitch]
 hidden: [128, 128]
 batch_size: 512
