@@ -1,9 +1,13 @@
 # The walker: 5 gaits that keep the expert's forward speed but differ in body height and posture.
 algorithm: doi
 skills: 5
-# epsilon 1.5 was tried: the closest pair of skills moved apart (0.22 offline std against
-# 0.14) but one skill leaned forward and fell in 8 and 7 of 10 episodes (eval seeds 123, 7).
-epsilon: 1.0
+# epsilon 1.5, with behaviour cloning that leaves the falling episodes out (below). Measured
+# on this config (npcskills eval RUN --baseline RUN-smodice --episodes 10, eval seeds 123 and
+# 7): falls 0 and 0 in 50 episodes, worst skill 0.84 m/s (expert 0.888), identifiability
+# 1.00 and 1.00, closest pair of skills 0.20 std apart in rollouts, against 0.92-0.98 and
+# 0.13-0.14 at epsilon 1. At epsilon 1.5 without that switch (tried in an earlier session), a skill
+# leaned forward and fell in 8 and 7 of 10 episodes.
+epsilon: 1.5
 seed: 0
 character: walker
 data:
@@ -23,8 +27,8 @@ data:
 # epsilon with an effective sample size of 155 (docs/method.md, "Terminals").
 expert_features: [torso_vx, torso_vy]
 # The styles are posture: how high the torso rides and how it pitches. Adding the knees'
-# angles (front_left_knee_angle, hind_left_knee_angle: crouch front and back) was tried on
-# this config: the skills' successor features spread further (158.9 against 95.2), but one
+# angles (front_left_knee_angle, hind_left_knee_angle: crouch front and back) was tried at
+# epsilon 1: the skills' successor features spread further (158.9 against 95.2), but one
 # skill stalled in some episodes (0.70 +- 0.31 of the expert's 0.89 m/s) and the skills were
 # told apart less often in rollouts (identifiability 0.74 against 0.94; eval seed 123).
 # These two features hold three postures in the offline data's walking gaits (per-behaviour
@@ -32,8 +36,8 @@ expert_features: [torso_vx, torso_vy]
 # high_step, long_stride and quick_steps all at 0.504-0.510 m (within 0.12 offline std);
 # every gait's mean pitch is within 0.003 rad of 0. So five skills that each keep to a gait
 # have two at one posture, and the closest pair of skills differs by 0.13-0.14 std in
-# rollouts: the other gaits differ in stride, cadence and lift, which no state mean shows.
-# Tried: two more styles in the data at the expert's height, nose up and nose down (gait
+# rollouts at epsilon 1 and by 0.20 at 1.5: the other gaits differ in stride, cadence and lift, which no state mean shows.
+# Tried at epsilon 1: two more styles in the data at the expert's height, nose up and nose down (gait
 # pitch +-0.15 rad aimed at, +0.078 and -0.085 rad held). The closest pair moved apart (0.27
 # and 0.50 std at eval seeds 123 and 7) but a skill fell once at each seed, SF spread fell to
 # 1.44-1.45x SMODICE's (88.3 / 60.7 at seed 123; its members then differed in height) and
@@ -49,10 +53,10 @@ value_steps: 300
 skill_steps: 100
 policy_steps: 6000
 # A fall is this character's only terminal, so behaviour cloning leaves the falling episodes
-# out (the ratios still see them): skill 2 puts 9.7% of its weight on them. Measured on this
-# config, eval seeds 123 and 7: falls 0 and 0 in 50 episodes (1 at seed 7 without it); with
-# the phase clock left out of policy_features (history 4), 0 and 0 (2, 2, 10, 0, 0 at seed
-# 123 without it). docs/method.md, "Policy extraction".
+# out (the ratios still see them): one skill puts 7-10% of its weight on them (3.4% of the
+# rows). At epsilon 1, eval seeds 123 and 7: falls 0 and 0 in 50 episodes (1 at seed 7
+# without it); with the phase clock left out of policy_features (history 4), 0 and 0 (2, 2,
+# 10, 0, 0 at seed 123 without it). docs/method.md, "Policy extraction".
 policy_skip_terminal_episodes: true
 policy_hidden: [256, 256]
 lr_mu: 10.0

@@ -87,6 +87,7 @@ STARTERS: dict[str, Starter] = {
             "outer_iterations": 18,
             "policy_steps": 6000,
             "policy_skip_terminal_episodes": True,
+            "epsilon": 1.5,
         },
     ),
     "quadruped": Starter(
