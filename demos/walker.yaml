@@ -5,8 +5,8 @@ skills: 5
 # on this config (npcskills eval RUN --baseline RUN-smodice --episodes 10, eval seeds 123 and
 # 7): falls 0 and 0 in 50 episodes, worst skill 0.84 m/s (expert 0.888), identifiability
 # 1.00 and 1.00, closest pair of skills 0.20 std apart in rollouts, against 0.92-0.98 and
-# 0.13-0.14 at epsilon 1. At epsilon 1.5 without that switch (tried in an earlier session), a skill
-# leaned forward and fell in 8 and 7 of 10 episodes.
+# 0.13-0.14 at epsilon 1. At epsilon 1.5 without that switch (tried in an earlier
+# session), a skill leaned forward and fell in 8 and 7 of 10 episodes.
 epsilon: 1.5
 seed: 0
 character: walker
@@ -36,9 +36,10 @@ expert_features: [torso_vx, torso_vy]
 # high_step, long_stride and quick_steps all at 0.504-0.510 m (within 0.12 offline std);
 # every gait's mean pitch is within 0.003 rad of 0. So five skills that each keep to a gait
 # have two at one posture, and the closest pair of skills differs by 0.13-0.14 std in
-# rollouts at epsilon 1 and by 0.20 at 1.5: the other gaits differ in stride, cadence and lift, which no state mean shows.
-# Tried at epsilon 1: two more styles in the data at the expert's height, nose up and nose down (gait
-# pitch +-0.15 rad aimed at, +0.078 and -0.085 rad held). The closest pair moved apart (0.27
+# rollouts at epsilon 1 and by 0.20 at 1.5: the other gaits differ in stride, cadence and
+# lift, which no state mean shows. Tried at epsilon 1: two more styles in the data at the
+# expert's height, nose up and nose down (gait pitch +-0.15 rad aimed at, +0.078 and -0.085
+# rad held). The closest pair moved apart (0.27
 # and 0.50 std at eval seeds 123 and 7) but a skill fell once at each seed, SF spread fell to
 # 1.44-1.45x SMODICE's (88.3 / 60.7 at seed 123; its members then differed in height) and
 # identifiability to 0.90 and 0.88; the data stayed as it is.
