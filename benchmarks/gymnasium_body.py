@@ -61,9 +61,11 @@ from numpy.typing import NDArray  # noqa: E402
 
 from npcskills.data.dataset import OfflineDataset  # noqa: E402
 from npcskills.data.traces import ExpertTraces  # noqa: E402
+from npcskills.errors import UserError  # noqa: E402
 from npcskills.evaluate.metrics import identifiability  # noqa: E402
 from npcskills.fileio import atomic_write_text  # noqa: E402
 from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
+from npcskills.train.config import parse_overrides  # noqa: E402
 from npcskills.train.run import train  # noqa: E402
 
 ENV_ID = "HalfCheetah-v5"
@@ -353,14 +355,7 @@ def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.
         # own episodes and the skills' forward speed fell to 0.1-0.5x; without it 90%
         # (docs/evaluation.md, "A body we did not build", lists every setting tried)
         "gradient_penalty": 0.0,
-        **dict(_setting(item) for item in args.set),
     }
-
-
-def _setting(item: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` of ``--set``: a further config key (docs/training.md), VALUE as YAML."""
-    key, _, value = item.partition("=")
-    return key, yaml.safe_load(value)
 
 
 def normalised_means(episodes: Sequence[Sequence[Episode]], columns: list[int],
@@ -432,7 +427,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             sort_keys=False))
         run_dir = out / f"run-{algorithm}"
         started = time.perf_counter()
-        trained = train(config_path, out=run_dir, quiet=True)
+        # --set as `npcskills train --set` reads it (dotted keys, values as YAML)
+        trained = train(config_path, tuple(args.set), out=run_dir, quiet=True)
         walls[f"train_{algorithm}_s"] = time.perf_counter() - started
         started = time.perf_counter()
         export(run_dir, run_dir / "onnx")
@@ -500,8 +496,10 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--algorithms", nargs="+", default=["doi", "smodice"],
                         choices=["doi", "smodice"])
     args = parser.parse_args(argv)
-    if any("=" not in item for item in args.set):
-        parser.error("--set takes KEY=VALUE")
+    try:
+        parse_overrides(args.set)  # the trainer's own reading, before minutes of work
+    except UserError as exc:
+        parser.error(str(exc))
     for name in [*args.expert_features, *args.diversity_features, *(args.policy_features or [])]:
         if name not in OBS_NAMES:
             parser.error(f"{name}: not one of HalfCheetah's observation names "

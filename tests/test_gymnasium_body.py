@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 import pytest
+import yaml
 
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
@@ -30,7 +31,8 @@ finally:
 def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("cheetah")
     args = gb.parse(["--quick", "--out", str(out), "--history", "2",
-                     "--policy-features", "vx", "rooty", "rootz", "--algorithms", "doi"])
+                     "--policy-features", "vx", "rooty", "rootz", "--algorithms", "doi",
+                     "--set", "disdain_heads=2"])
     return out, gb.run(args)
 
 
@@ -54,6 +56,15 @@ def test_files_are_a_games_data_in_the_documented_formats(quick: tuple[Path, dic
     np.testing.assert_allclose(traces.observations[:21], again.states, atol=1e-6)
     assert result["expert"]["gait"] == expert.to_json()
     assert set(result["algorithms"]) == {"doi"} and len(result["algorithms"]["doi"]["skills"]) == 3
+    # --set reaches the trainer as `npcskills train --set` would give it
+    trained = yaml.safe_load((out / "run-doi" / "config.yaml").read_text())
+    assert trained["disdain_heads"] == 2 and trained["gradient_penalty"] == 0.0
+
+
+def test_a_bad_set_is_refused_before_any_work(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        gb.parse(["--quick", "--set", "no_equals_sign"])
+    assert "--set expects key=value" in capsys.readouterr().err
 
 
 def test_driver_reads_only_the_assets_metadata(quick: tuple[Path, dict]) -> None:

@@ -401,8 +401,10 @@ def build_summary(config: TrainConfig, data: Any, trainer: Any, run_dir: Path) -
 
     with torch.no_grad():
         phi = trainer.kl_estimates()  # unclipped: the constraint as it stands
-        used = trainer.weight_log_ratios(trainer.log_eta)  # the weights BC trained on, [Z, R]
-        ess = dice.effective_sample_size(used[:, : trainer.n])  # of the rows BC trains on
+        # the ratios as BC weighs them (clipped when log_ratio_clip is set), [Z, R]; with
+        # policy_skip_terminal_episodes BC leaves the falling episodes' rows out of these
+        used = trainer.weight_log_ratios(trainer.log_eta)
+        ess = dice.effective_sample_size(used[:, : trainer.n])  # over the offline rows
     within = constraint_check(config, [float(v) for v in phi], trainer.algorithm.doi_loop)
     raw = data.dataset.observations
     eta = used[:, : trainer.n].exp().numpy()  # [Z, N], the offline rows
