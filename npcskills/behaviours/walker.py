@@ -11,9 +11,10 @@ hold the torso's pitch; light feedback on the measured pitch also lengthens the 
 and shortens the hind ones (or the reverse) to keep the body level.
 
 :data:`EXPERT` is one steady gait; :data:`STYLES` vary body height, stride length, cadence
-and foot lift at a similar forward speed. Each episode draws small variations of height,
-stride and cadence, a random starting phase and small action noise from the controller's
-``rng``; the stride and lift ramp up over the first half second.
+and foot lift at a similar forward speed, each at its own body height but high step. Each
+episode draws small variations of height, stride and cadence, a random starting phase and
+small action noise from the controller's ``rng``; the stride and lift ramp up over the
+first half second.
 """
 
 from __future__ import annotations
@@ -155,9 +156,15 @@ EXPERT_PARAMS = GaitParams()
 EXPERT: BehaviourFactory = gait(EXPERT_PARAMS)
 
 STYLES: dict[str, BehaviourFactory] = {
+    # Each style rides at its own height where it can (torso 0.417, 0.466, 0.506, 0.528 and
+    # 0.564 m in the demo's data: crouched, long stride, expert and high step, quick steps,
+    # tall), so the diversity features (torso height and pitch) can tell the styles apart. With
+    # long stride and quick steps at the expert's height, the skills blended four gaits of
+    # one posture, which the features could not separate and, without the phase clock, the
+    # policies could not follow (docs/method.md, "Policy extraction").
     "crouched": gait(replace(EXPERT_PARAMS, height=0.38, stride=0.22, cadence=2.2)),
     "tall": gait(replace(EXPERT_PARAMS, height=0.51, stride=0.22, cadence=2.4)),
-    "long_stride": gait(replace(EXPERT_PARAMS, stride=0.34, cadence=1.4)),
-    "quick_steps": gait(replace(EXPERT_PARAMS, stride=0.16, cadence=3.0)),
+    "long_stride": gait(replace(EXPERT_PARAMS, height=0.43, stride=0.34, cadence=1.4)),
+    "quick_steps": gait(replace(EXPERT_PARAMS, height=0.49, stride=0.16, cadence=3.0)),
     "high_step": gait(replace(EXPERT_PARAMS, lift=0.11, stride=0.28, cadence=1.7)),
 }
