@@ -226,20 +226,81 @@ def search_expert(env: gym.Env[Any, Any], candidates: int,
     return ranked[0], draws, ranked[1:]
 
 
+STYLE_DRAWS = 100
+"""How many posture shifts of the expert's gait :func:`style_variants` tries."""
+STYLE_SHIFT = 0.5
+"""Each joint's bias shift is drawn from ``[-STYLE_SHIFT, STYLE_SHIFT]`` (actions are in
+``[-1, 1]``)."""
+STYLE_PACE = 0.9
+"""A style variant keeps at least this share of the expert's forward speed."""
+STYLE_CHECK_NOISE = 0.1
+"""...with and without action noise of this std (the data plays styles with either)."""
+
+
+def style_variants(env: gym.Env[Any, Any], expert: Gait, count: int,
+                   steps: int) -> list[Gait]:
+    """Other players' styles at the expert's pace: the expert's gait (its cadence, strides
+    and phases) with each joint's bias shifted, which moves the posture the gait is held at
+    and leaves the joints' velocities much as they were. Of :data:`STYLE_DRAWS` shifts
+    (fixed seed), those that never flip and keep :data:`STYLE_PACE` of the expert's speed
+    (the slowest of the search's two resets, each with and without action noise
+    :data:`STYLE_CHECK_NOISE`), ``count`` are picked farthest first
+    from the expert's mean torso height and pitch and from each other (in the kept gaits'
+    own spread of those means)."""
+    if count <= 0:
+        return []
+    rng = np.random.default_rng([SEARCH_SEED, 1])
+    posture = [OBS_NAMES.index("rootz"), PITCH]
+
+    def measure(gait: Gait) -> tuple[float, bool, NDArray[np.float64]]:
+        episodes = [rollout(env, s, steps, gait) for s in SEARCH_RESETS]
+        noisy = [rollout(env, s, steps, gait, STYLE_CHECK_NOISE, np.random.default_rng(s))
+                 for s in SEARCH_RESETS]
+        return (min(e.speed for e in episodes + noisy),
+                any(e.flipped for e in episodes + noisy),
+                np.mean([e.states[:, posture].mean(axis=0) for e in episodes], axis=0))
+
+    pace, _, home = measure(expert)
+    kept: list[tuple[Gait, NDArray[np.float64]]] = []
+    for _ in range(STYLE_DRAWS):
+        shift = rng.uniform(-STYLE_SHIFT, STYLE_SHIFT, len(expert.bias))
+        gait = Gait(expert.freq, expert.amp, expert.phase,
+                    tuple(np.clip(np.asarray(expert.bias) + shift, -1.0, 1.0)))
+        speed, flipped, where = measure(gait)
+        if not flipped and speed >= STYLE_PACE * pace:
+            kept.append((gait, where))
+    if len(kept) < count:
+        raise RuntimeError(f"only {len(kept)} of {STYLE_DRAWS} posture shifts of the expert's "
+                           f"gait keep {STYLE_PACE:.0%} of its pace; ask for fewer styles")
+    points = np.array([home, *(w for _, w in kept)])
+    points = (points - points.mean(axis=0)) / np.maximum(points.std(axis=0), 1e-9)
+    chosen = [0]  # the expert's own posture
+    for _ in range(count):
+        gaps = np.min([np.linalg.norm(points - points[c], axis=1) for c in chosen], axis=0)
+        gaps[chosen] = -1.0
+        chosen.append(int(np.argmax(gaps)))
+    return [kept[c - 1][0] for c in chosen[1:]]
+
+
 def offline_episodes(env: gym.Env[Any, Any], expert: Gait, draws: Sequence[Gait],
                      episodes: int, steps: int,
-                     runner_ups: Sequence[Gait] = ()) -> tuple[list[Episode], list[str]]:
+                     runner_ups: Sequence[Gait] = (),
+                     styles: Sequence[Gait] = ()) -> tuple[list[Episode], list[str]]:
     """The offline data's mix (no labels reach the trainer): 10% the expert's gait with
     action noise 0, 0.1 or 0.2; 30% slower variants of it (noise up to 0.2); with
-    ``runner_ups``, 15% those gaits (the search's next fastest; noise 0 or 0.1) and 20%
-    gaits of the search's random draws, else 35% of these (half with noise 0.2); the rest
+    ``styles``, 15% those gaits (:func:`style_variants`; noise 0 or 0.1); with
+    ``runner_ups``, 15% those gaits (the search's next fastest; noise 0 or 0.1); gaits of
+    the search's random draws (half with noise 0.2) take what is left of 35%; the rest
     random play."""
     rng = np.random.default_rng([DATA_SEED0, episodes])
     out, kinds = [], []
     counts = {"expert_noisy": round(0.10 * episodes), "expert_slower": round(0.30 * episodes)}
+    if styles:
+        counts["style"] = round(0.15 * episodes)
     if runner_ups:
         counts["runner_up"] = round(0.15 * episodes)
-    counts["random_gait"] = round((0.20 if runner_ups else 0.35) * episodes)
+    counts["random_gait"] = max(0, round(0.35 * episodes) - sum(
+        counts.get(k, 0) for k in ("style", "runner_up")))
     counts["random_play"] = episodes - sum(counts.values())
     i = 0
     for kind, count in counts.items():
@@ -249,6 +310,8 @@ def offline_episodes(env: gym.Env[Any, Any], expert: Gait, draws: Sequence[Gait]
                 ep = rollout(env, seed, steps, expert, (0.0, 0.1, 0.2)[j % 3], rng)
             elif kind == "expert_slower":
                 ep = rollout(env, seed, steps, expert.slower(rng), float(rng.uniform(0, 0.2)), rng)
+            elif kind == "style":
+                ep = rollout(env, seed, steps, styles[j % len(styles)], 0.1 * (j % 2), rng)
             elif kind == "runner_up":
                 ep = rollout(env, seed, steps, runner_ups[j % len(runner_ups)], 0.1 * (j % 2),
                              rng)
@@ -379,8 +442,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     walls["search_s"] = time.perf_counter() - started
 
     started = time.perf_counter()
+    styles = style_variants(env, expert, args.styles, steps)
     episodes, kinds = offline_episodes(env, expert, draws, 4 if quick else args.episodes, steps,
-                                       ranked[: args.runner_ups])
+                                       ranked[: args.runner_ups], styles)
     data = write_dataset(out / "offline.npz", episodes, kinds, env, dt)
     n_traces = 2 if quick else args.trace_episodes
     expert_eps = [rollout(env, TRACE_SEED0 + i, steps, expert) for i in range(n_traces)]
@@ -406,6 +470,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                    "forward_speed": round(expert_speed, 3),
                    "forward_speed_per_episode": [round(e.speed, 3) for e in expert_eval],
                    "flips": sum(e.flipped for e in expert_eval)},
+        "styles": [g.to_json() for g in styles],
         "random_play": {"forward_speed": round(statistics.median(e.speed for e in random_eval), 3),
                         "flips": sum(e.flipped for e in random_eval)},
         "files": {"dataset_transitions": data.size, "dataset_episodes": data.num_episodes,
@@ -415,7 +480,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "config": {"skills": args.skills, "epsilon": args.epsilon, "history": args.history,
                    "policy_features": args.policy_features or "all",
                    "policy_steps": args.policy_steps, "set": list(args.set),
-                   "runner_ups": args.runner_ups,
+                   "runner_ups": args.runner_ups, "styles": args.styles,
                    "expert_features": list(args.expert_features),
                    "diversity_features": list(args.diversity_features)},
         "algorithms": {},
@@ -479,6 +544,9 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, default=120, help="offline episodes")
     parser.add_argument("--runner-ups", type=int, default=0,
                         help="the search's next-fastest gaits that go into the offline data")
+    parser.add_argument("--styles", type=int, default=0,
+                        help="posture shifts of the expert's gait at its pace that go into "
+                             "the offline data")
     parser.add_argument("--trace-episodes", type=int, default=10)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--train-seed", type=int, default=0)
@@ -500,6 +568,9 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
         parse_overrides(args.set)  # the trainer's own reading, before minutes of work
     except UserError as exc:
         parser.error(str(exc))
+    for flag, value in (("--runner-ups", args.runner_ups), ("--styles", args.styles)):
+        if value < 0:
+            parser.error(f"{flag} {value}: a count of gaits, 0 or more")
     for name in [*args.expert_features, *args.diversity_features, *(args.policy_features or [])]:
         if name not in OBS_NAMES:
             parser.error(f"{name}: not one of HalfCheetah's observation names "

@@ -92,3 +92,34 @@ def test_names_outside_the_observation_are_refused() -> None:
     with pytest.raises(SystemExit) as exc:
         gb.parse(["--diversity-features", "torso_height"])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        gb.parse(["--styles", "-1"])
+    assert exc.value.code == 2
+
+
+def test_style_variants_keep_the_experts_rhythm_and_pace_and_shift_its_posture() -> None:
+    steps = 40
+    env = gb.make_env(steps)
+    expert, draws, _ = gb.search_expert(env, 3, steps)
+    styles = gb.style_variants(env, expert, 2, steps)
+    assert len(styles) == 2 and styles[0] != styles[1]
+    posture = [gb.OBS_NAMES.index("rootz"), gb.PITCH]
+
+    def slowest(gait: gb.Gait) -> tuple[float, np.ndarray]:
+        runs = [gb.rollout(env, s, steps, gait, noise, np.random.default_rng(s))
+                for s in gb.SEARCH_RESETS for noise in (0.0, gb.STYLE_CHECK_NOISE)]
+        assert not any(e.flipped for e in runs)
+        return min(e.speed for e in runs), runs[0].states[:, posture].mean(axis=0)
+
+    pace, home = slowest(expert)
+    for style in styles:
+        assert (style.freq, style.amp, style.phase) == (expert.freq, expert.amp, expert.phase)
+        assert style.bias != expert.bias
+        speed, where = slowest(style)
+        assert speed >= gb.STYLE_PACE * pace
+        assert not np.allclose(where, home)
+    episodes, kinds = gb.offline_episodes(env, expert, draws, 20, steps, styles=styles)
+    assert kinds.count("style") == 3 and len(episodes) == 20
+    assert kinds.count("random_gait") == 7 - 3  # the styles come out of the random gaits' 35%
+    assert gb.offline_episodes(env, expert, draws, 20, steps)[1].count("random_gait") == 7
+    assert gb.style_variants(env, expert, 0, steps) == []
