@@ -156,7 +156,7 @@ EXPERT_PARAMS = GaitParams()
 EXPERT: BehaviourFactory = gait(EXPERT_PARAMS)
 
 STYLES: dict[str, BehaviourFactory] = {
-    # Each style rides at its own height where it can (torso 0.417, 0.466, 0.506, 0.528 and
+    # Each style rides at its own height where it can (torso 0.417, 0.466, 0.506, 0.541 and
     # 0.564 m in the demo's data: crouched, long stride, expert and high step, quick steps,
     # tall), so the diversity features (torso height and pitch) can tell the styles apart. With
     # long stride and quick steps at the expert's height, the skills blended four gaits of
@@ -165,6 +165,6 @@ STYLES: dict[str, BehaviourFactory] = {
     "crouched": gait(replace(EXPERT_PARAMS, height=0.38, stride=0.22, cadence=2.2)),
     "tall": gait(replace(EXPERT_PARAMS, height=0.51, stride=0.22, cadence=2.4)),
     "long_stride": gait(replace(EXPERT_PARAMS, height=0.43, stride=0.34, cadence=1.4)),
-    "quick_steps": gait(replace(EXPERT_PARAMS, height=0.49, stride=0.16, cadence=3.0)),
+    "quick_steps": gait(replace(EXPERT_PARAMS, height=0.50, stride=0.16, cadence=3.0)),
     "high_step": gait(replace(EXPERT_PARAMS, lift=0.11, stride=0.28, cadence=1.7)),
 }

@@ -76,8 +76,9 @@ STARTERS: dict[str, Starter] = {
         },
     ),
     "walker": Starter(
-        "5 walker gaits at the expert's forward speed that differ in torso height and pitch "
-        "(demos/walker.yaml; about 4 minutes on 2 cores).",
+        "5 walker gaits at the expert's forward speed that differ in torso height and pitch, "
+        "without the scripted gait's phase clock (demos/walker.yaml; about 6 minutes on 2 "
+        "cores).",
         {
             "character": "walker",
             "data": {**_DEMO_DATA, "episodes": 150, "expert_episodes": 10},
@@ -88,6 +89,16 @@ STARTERS: dict[str, Starter] = {
             "policy_steps": 6000,
             "policy_skip_terminal_episodes": True,
             "epsilon": 1.5,
+            # every feature but the scripted gait's phase clock (phase_sin, phase_cos)
+            "policy_features": [
+                "torso_height", "torso_pitch", "torso_vx", "torso_vy", "torso_pitch_rate",
+                *(f"{leg}_{joint}_{part}" for leg in ("front_left", "front_right",
+                                                      "hind_left", "hind_right")
+                  for joint in ("hip", "knee") for part in ("angle", "vel")),
+                *(f"{leg}_foot_contact" for leg in ("front_left", "front_right",
+                                                    "hind_left", "hind_right")),
+            ],
+            "history": 4,
         },
     ),
     "quadruped": Starter(
