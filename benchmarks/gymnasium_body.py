@@ -206,6 +206,13 @@ def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = N
     return play(env, seed, steps, choose)
 
 
+def trial(env: gym.Env[Any, Any], gait: Gait, steps: int,
+          noises: Sequence[float] = (0.0,)) -> list[Episode]:
+    """``gait`` from each of :data:`SEARCH_RESETS`, once per action-noise std in ``noises``
+    (the noise drawn from the reset seed): how the search and the style check judge a gait."""
+    return [rollout(env, s, steps, gait, noise) for s in SEARCH_RESETS for noise in noises]
+
+
 def search_expert(env: gym.Env[Any, Any], candidates: int,
                   steps: int) -> tuple[Gait, list[Gait], list[Gait]]:
     """The small random search: ``candidates`` draws, the fastest that never flips (its
@@ -213,11 +220,12 @@ def search_expert(env: gym.Env[Any, Any], candidates: int,
     flip from the fastest down (the dataset reuses them)."""
     rng = np.random.default_rng(SEARCH_SEED)
     joints = env.action_space.shape[0]  # type: ignore[index]
-    draws, scored = [], []
+    draws: list[Gait] = []
+    scored: list[tuple[float, int, Gait]] = []
     for _ in range(candidates):
         gait = Gait.draw(rng, joints)
         draws.append(gait)
-        episodes = [rollout(env, s, steps, gait) for s in SEARCH_RESETS]
+        episodes = trial(env, gait, steps)
         if not any(e.flipped for e in episodes):
             scored.append((min(e.speed for e in episodes), len(scored), gait))
     if not scored:
@@ -253,12 +261,10 @@ def style_variants(env: gym.Env[Any, Any], expert: Gait, count: int,
     posture = [OBS_NAMES.index("rootz"), PITCH]
 
     def measure(gait: Gait) -> tuple[float, bool, NDArray[np.float64]]:
-        episodes = [rollout(env, s, steps, gait) for s in SEARCH_RESETS]
-        noisy = [rollout(env, s, steps, gait, STYLE_CHECK_NOISE, np.random.default_rng(s))
-                 for s in SEARCH_RESETS]
-        return (min(e.speed for e in episodes + noisy),
-                any(e.flipped for e in episodes + noisy),
-                np.mean([e.states[:, posture].mean(axis=0) for e in episodes], axis=0))
+        episodes = trial(env, gait, steps, (0.0, STYLE_CHECK_NOISE))
+        return (min(e.speed for e in episodes), any(e.flipped for e in episodes),
+                np.mean([e.states[:, posture].mean(axis=0)  # the noiseless ones
+                         for e in episodes[::2]], axis=0))
 
     pace, _, home = measure(expert)
     kept: list[tuple[Gait, NDArray[np.float64]]] = []

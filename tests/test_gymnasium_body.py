@@ -107,7 +107,7 @@ def test_style_variants_keep_the_experts_rhythm_and_pace_and_shift_its_posture()
 
     def slowest(gait: gb.Gait) -> tuple[float, np.ndarray]:
         runs = [gb.rollout(env, s, steps, gait, noise, np.random.default_rng(s))
-                for s in gb.SEARCH_RESETS for noise in (0.0, gb.STYLE_CHECK_NOISE)]
+                for s in gb.SEARCH_RESETS for noise in (0.0, gb.STYLE_CHECK_NOISE)]  # by hand
         assert not any(e.flipped for e in runs)
         return min(e.speed for e in runs), runs[0].states[:, posture].mean(axis=0)
 
