@@ -121,6 +121,11 @@ class TrainConfig:
     a fall, not a goal: a skill's ratios may put weight on the start of a falling episode,
     and a policy cloned from it learns the actions that led to the fall (docs/method.md,
     "Policy extraction")."""
+    policy_weighted_sampling: bool = False
+    """Behaviour cloning draws each skill's minibatch rows in proportion to its weights
+    (the same objective as weighting uniformly drawn rows, with far less gradient noise where
+    a skill's weight sits on few rows); false: uniform rows, each loss term weighted
+    (docs/method.md, "Policy extraction", says what each measured)."""
     lr_mu: float = 10.0
     """Gain of the multiplier step mu_z += lr_mu / 4 * s_z * e_z, e_z the KL's excess over
     epsilon relative to epsilon, bounded to [-1, 1], s_z an adaptive step size in (0, 1]
@@ -440,6 +445,9 @@ BOUNDS: dict[str, Bound] = {
     ),
     "policy_skip_terminal_episodes": Bound(
         "a switch; train.log says how many rows it takes out", text="true or false",
+    ),
+    "policy_weighted_sampling": Bound(
+        "a switch; the objective is the same either way", text="true or false",
     ),
     "lr_mu": Bound(
         "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "
