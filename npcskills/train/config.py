@@ -121,6 +121,12 @@ class TrainConfig:
     a fall, not a goal: a skill's ratios may put weight on the start of a falling episode,
     and a policy cloned from it learns the actions that led to the fall (docs/method.md,
     "Policy extraction")."""
+    policy_weight_power: float = 1.0
+    """p: behaviour cloning weighs each row by eta_z ** p (normalised to mean 1). eta_z is
+    exp of the skill's advantage e_z = r_z + gamma V_z(s') - V_z(s) up to a constant, so p is
+    the inverse temperature of advantage-weighted regression (Peng et al. 2019): above 1 a
+    skill's fit concentrates on its most characteristic rows, 0 is plain BC of every row
+    (docs/method.md, "Policy extraction", says what each measured)."""
     policy_weighted_sampling: bool = False
     """Behaviour cloning draws each skill's minibatch rows in proportion to its weights
     (the same objective as weighting uniformly drawn rows, with far less gradient noise where
@@ -445,6 +451,10 @@ BOUNDS: dict[str, Bound] = {
     ),
     "policy_skip_terminal_episodes": Bound(
         "a switch; train.log says how many rows it takes out", text="true or false",
+    ),
+    "policy_weight_power": Bound(
+        "an inverse temperature on log weights of order 1-10; at 10 a skill's fit already "
+        "sits on a handful of rows", 0, 10,
     ),
     "policy_weighted_sampling": Bound(
         "a switch; the objective is the same either way", text="true or false",

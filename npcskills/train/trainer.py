@@ -125,6 +125,7 @@ class SkillTrainer:
         )
         self.policy_snapshots: dict[int, dict[str, Tensor]] = {}
         self._policy_cdf: Tensor | None = None  # [Z, N], derived from log_eta, not saved
+        self._policy_log_norm: Tensor | None = None  # [Z, 1], the same
         self._recent: list[float] = []
 
     def _policy_input_rows(self, ds: Any, data: PreparedData) -> None:
@@ -677,9 +678,17 @@ class SkillTrainer:
 
     def policy_weights(self, idx: Tensor) -> Tensor:
         """[Z, B] behaviour-cloning weights of rows ``idx`` [Z, B]: the skills' ratios (clipped
-        as :meth:`weight_log_ratios` says), 0 on the rows ``policy_skip_terminal_episodes``
-        leaves out."""
-        weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()
+        as :meth:`weight_log_ratios` says) to the power ``policy_weight_power``, normalised
+        to mean 1 over the data, and 0 on the rows ``policy_skip_terminal_episodes`` leaves
+        out."""
+        log_w = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx))
+        power = self.config.policy_weight_power
+        if power != 1.0:
+            if self._policy_log_norm is None:  # once: the ratios do not change in this phase
+                all_w = power * self.weight_log_ratios(self.log_eta[:, : self.n])
+                self._policy_log_norm = torch.logsumexp(all_w, 1, keepdim=True) - math.log(self.n)
+            log_w = power * log_w - self._policy_log_norm
+        weights = log_w.exp()
         if self.policy_skipped is not None:
             weights = weights.masked_fill(self.policy_skipped[idx], 0.0)
         return weights
@@ -766,6 +775,7 @@ class SkillTrainer:
         self.feasible_log_eta = state.get("feasible_log_eta")
         self._reward = None
         self._policy_cdf = None
+        self._policy_log_norm = None
 
 
 @torch.no_grad()
