@@ -43,15 +43,12 @@ def _files(root: Path, flip: str | None = None) -> tuple[Path, Path]:
     return dataset, traces
 
 
-def _policies(
-    root: Path, flip: str | None, skip: bool, **overrides: object
-) -> dict[str, torch.Tensor]:
+def _policies(root: Path, flip: str | None, skip: bool) -> dict[str, torch.Tensor]:
     dataset, traces = _files(root, flip)
     torch.set_num_threads(1)
     config = config_from_dict(_config(
         dataset, traces, algorithm="bc", batch_size=64, discriminator_steps=5,
         expert_value_steps=5, policy_steps=30, policy_skip_terminal_episodes=skip,
-        **overrides,
     ))
     trainer = SkillTrainer(config, prepare(config, []))
     assert trainer.run()

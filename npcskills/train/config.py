@@ -121,17 +121,6 @@ class TrainConfig:
     a fall, not a goal: a skill's ratios may put weight on the start of a falling episode,
     and a policy cloned from it learns the actions that led to the fall (docs/method.md,
     "Policy extraction")."""
-    policy_weight_power: float = 1.0
-    """p: behaviour cloning weighs each row by eta_z ** p (normalised to mean 1). eta_z is
-    exp of the skill's advantage e_z = r_z + gamma V_z(s') - V_z(s) up to a constant, so p is
-    the inverse temperature of advantage-weighted regression (Peng et al. 2019): above 1 a
-    skill's fit concentrates on its most characteristic rows, 0 is plain BC of every row
-    (docs/method.md, "Policy extraction", says what each measured)."""
-    policy_weighted_sampling: bool = False
-    """Behaviour cloning draws each skill's minibatch rows in proportion to its weights
-    (the same objective as weighting uniformly drawn rows, with far less gradient noise where
-    a skill's weight sits on few rows); false: uniform rows, each loss term weighted
-    (docs/method.md, "Policy extraction", says what each measured)."""
     lr_mu: float = 10.0
     """Gain of the multiplier step mu_z += lr_mu / 4 * s_z * e_z, e_z the KL's excess over
     epsilon relative to epsilon, bounded to [-1, 1], s_z an adaptive step size in (0, 1]
@@ -451,13 +440,6 @@ BOUNDS: dict[str, Bound] = {
     ),
     "policy_skip_terminal_episodes": Bound(
         "a switch; train.log says how many rows it takes out", text="true or false",
-    ),
-    "policy_weight_power": Bound(
-        "an inverse temperature on log weights of order 1-10; at 10 a skill's fit already "
-        "sits on a handful of rows", 0, 10,
-    ),
-    "policy_weighted_sampling": Bound(
-        "a switch; the objective is the same either way", text="true or false",
     ),
     "lr_mu": Bound(
         "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "

@@ -124,8 +124,6 @@ class SkillTrainer:
             snapshot_steps(config.policy_steps) if config.policy_selection_episodes else ()
         )
         self.policy_snapshots: dict[int, dict[str, Tensor]] = {}
-        self._policy_cdf: Tensor | None = None  # [Z, N], derived from log_eta, not saved
-        self._policy_log_norm: Tensor | None = None  # [Z, 1], the same
         self._recent: list[float] = []
 
     def _policy_input_rows(self, ds: Any, data: PreparedData) -> None:
@@ -661,53 +659,14 @@ class SkillTrainer:
     # -- policies ----------------------------------------------------------------------------
     def _policy_step(self) -> float:
         z = self.config.skills
-        if self.config.policy_weighted_sampling and self.config.batch_size < self.n:
-            idx, scale = self._weighted_indices()  # [Z, B], [Z]
-            log_prob = self.policies.log_prob(
-                self.policy_inputs(idx), self.unit_actions.gather(idx)
-            )
-            loss = -(scale * log_prob.mean(dim=1)).sum()
-            self._apply("policies", loss)
-            return float(loss.detach()) / z
         idx = self._indices(z, self.n)  # [Z, B]
-        weights = self.policy_weights(idx)  # [Z, B]
+        weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
+        if self.policy_skipped is not None:
+            weights = weights.masked_fill(self.policy_skipped[idx], 0.0)
         log_prob = self.policies.log_prob(self.policy_inputs(idx), self.unit_actions.gather(idx))
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
         return float(loss.detach()) / z
-
-    def policy_weights(self, idx: Tensor) -> Tensor:
-        """[Z, B] behaviour-cloning weights of rows ``idx`` [Z, B]: the skills' ratios (clipped
-        as :meth:`weight_log_ratios` says) to the power ``policy_weight_power``, normalised
-        to mean 1 over the data, and 0 on the rows ``policy_skip_terminal_episodes`` leaves
-        out."""
-        log_w = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx))
-        power = self.config.policy_weight_power
-        if power != 1.0:
-            if self._policy_log_norm is None:  # once: the ratios do not change in this phase
-                all_w = power * self.weight_log_ratios(self.log_eta[:, : self.n])
-                self._policy_log_norm = torch.logsumexp(all_w, 1, keepdim=True) - math.log(self.n)
-            log_w = power * log_w - self._policy_log_norm
-        weights = log_w.exp()
-        if self.policy_skipped is not None:
-            weights = weights.masked_fill(self.policy_skipped[idx], 0.0)
-        return weights
-
-    def _weighted_indices(self) -> tuple[Tensor, Tensor]:
-        """[Z, B] rows drawn per skill in proportion to its BC weights, and [Z] the weights'
-        mean over the data, so that ``scale * mean(log_prob)`` estimates the uniform draw's
-        weighted loss (``policy_weighted_sampling``). The cumulative weights are built once:
-        the ratios do not change in the policy phase (8 bytes per row and skill)."""
-        if self._policy_cdf is None:
-            rows = torch.arange(self.n).expand(self.config.skills, self.n)
-            weights = self.policy_weights(rows).double()  # [Z, N]
-            self._policy_cdf = weights.cumsum(dim=1)
-        cdf = self._policy_cdf
-        total = cdf[:, -1:]  # [Z, 1]
-        u = torch.rand(cdf.shape[0], self.config.batch_size, generator=self.generator,
-                       dtype=torch.float64)
-        idx = torch.searchsorted(cdf, u * total, right=True).clamp_(max=self.n - 1)
-        return idx, (total[:, 0] / self.n).float()
 
     def _apply(self, name: str, loss: Tensor, lr_scale: float = 1.0) -> None:
         optimizer = self.optimizers[name]
@@ -774,8 +733,6 @@ class SkillTrainer:
         self.policy_snapshots = dict(state.get("policy_snapshots", {}))
         self.feasible_log_eta = state.get("feasible_log_eta")
         self._reward = None
-        self._policy_cdf = None
-        self._policy_log_norm = None
 
 
 @torch.no_grad()
