@@ -389,7 +389,8 @@ def _drive_skill(policy: SkillPolicy, env: gym.Env[Any, Any], env_actions: Seque
     controller = policy.controller(1, OBS_NAMES)
 
     def choose(_: int, obs: NDArray[np.float64]) -> NDArray[np.float32]:
-        return controller(obs.astype(np.float32))[order]
+        action: NDArray[np.float32] = controller(obs.astype(np.float32))[order]
+        return action
 
     episodes = []
     for seed in seeds:
