@@ -41,11 +41,10 @@ gymnasium_body.py's 120 offline episodes."""
 
 
 def blend_episodes(env: Any, expert: gb.Gait, share: float, steps: int,
-                   quick: bool) -> list[gb.Episode]:
-    """The expert's noisy episodes and, for ``share`` of the rows, slower variants of its gait
-    (drawn as gymnasium_body.py's offline data draws them, noise up to 0.2)."""
+                   count: int) -> list[gb.Episode]:
+    """``count`` noisy episodes of the expert's gait and, for ``share`` of the rows, slower
+    variants of it (drawn as gymnasium_body.py's offline data draws them, noise up to 0.2)."""
     rng = np.random.default_rng([gb.DATA_SEED0, round(share * 1000)])
-    count = 2 if quick else EXPERT_EPISODES
     episodes = [gb.rollout(env, gb.DATA_SEED0 + i, steps, expert, (0.0, 0.1, 0.2)[i % 3], rng)
                 for i in range(count)]
     slower = round(count * share / (1.0 - share))
@@ -71,13 +70,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         skills=1, epsilon=1.0, expert_features=list(gb.VELOCITIES),
         diversity_features=["rootz", "rooty"], policy_features=None, history=1,
         policy_steps=args.policy_steps)
+    count = 2 if quick else EXPERT_EPISODES
     rows = []
     for share in args.shares:
         folder = out / f"share-{share:g}"
         folder.mkdir(exist_ok=True)
-        episodes = blend_episodes(env, expert, share, steps, quick)
-        kinds = ["expert_noisy"] * (2 if quick else EXPERT_EPISODES)
-        kinds += ["expert_slower"] * (len(episodes) - len(kinds))
+        episodes = blend_episodes(env, expert, share, steps, count)
+        kinds = ["expert_noisy"] * count + ["expert_slower"] * (len(episodes) - count)
         data = gb.write_dataset(folder / "offline.npz", episodes, kinds, env, dt)
         for seed in range(args.seeds):
             settings.train_seed = seed
@@ -91,8 +90,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             [skill] = gb.drive(run_dir / "onnx", env, eval_seeds, steps)
             speeds = [e.speed for e in skill]
             rows.append({
-                "slower_share_of_rows": round(1.0 - (2 if quick else EXPERT_EPISODES) * steps
-                                              / data.size, 3),
+                "slower_share_of_rows": round(1.0 - count * steps / data.size, 3),
                 "train_seed": seed,
                 "forward_speed": round(statistics.median(speeds), 3),
                 "vs_expert": round(statistics.median(speeds) / expert_speed, 3),
