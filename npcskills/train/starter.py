@@ -22,6 +22,7 @@ from typing import Any
 
 import yaml
 
+from npcskills.envs.walker import WalkerEnv
 from npcskills.errors import UserError
 from npcskills.train import config as config_module
 from npcskills.train.config import DataConfig, TrainConfig
@@ -89,14 +90,9 @@ STARTERS: dict[str, Starter] = {
             "policy_steps": 6000,
             "policy_skip_terminal_episodes": True,
             "epsilon": 1.5,
-            # every feature but the scripted gait's phase clock (phase_sin, phase_cos)
+            # every feature but the scripted gait's phase clock
             "policy_features": [
-                "torso_height", "torso_pitch", "torso_vx", "torso_vy", "torso_pitch_rate",
-                *(f"{leg}_{joint}_{part}" for leg in ("front_left", "front_right",
-                                                      "hind_left", "hind_right")
-                  for joint in ("hip", "knee") for part in ("angle", "vel")),
-                *(f"{leg}_foot_contact" for leg in ("front_left", "front_right",
-                                                    "hind_left", "hind_right")),
+                n for n in WalkerEnv.observation_names if n not in ("phase_sin", "phase_cos")
             ],
             "history": 4,
         },
