@@ -10,8 +10,10 @@ Issue 8, item 6. Nothing here touches the simulator's code; the trainer never se
    case in which weighted BC was seen to settle into a slower gait in closed loop.
 2. **Files in the documented formats** (docs/data-formats.md), ``env: null``, a game's own
    logs: an offline dataset of other gaits of the same family (the expert's gait with action
-   noise, slower variants of it, gaits of random parameters, some with action noise) and
-   random play (uniform random actions); expert traces of the expert's states only.
+   noise, slower variants of it, ``--styles`` other players' styles at its pace (default 3:
+   one per skill; :func:`style_variants`), gaits of random parameters, some with action
+   noise) and random play (uniform random actions); expert traces of the expert's states
+   only.
    Observation names are HalfCheetah's documented observation (``qpos[1:]`` then ``qvel``);
    action names are the model's actuators, bounds the env's action space.
 3. **Training from the files alone** (``character: null``): DOI and the SMODICE baseline
@@ -29,7 +31,7 @@ Prints JSON (also written to ``OUT/result.json``) with the bars: every DOI skill
 0.7x the scripted expert's forward speed, identifiability at least 0.8.
 
     python benchmarks/gymnasium_body.py [--out DIR] [--history K] [--policy-steps N]
-        [--expert-features vx ...] [--diversity-features rootz rooty ...] [--quick]
+        [--expert-features vx ...] [--diversity-features bthigh ...] [--styles N] [--quick]
 
 ``--quick`` shrinks everything (a few steps of everything; seconds) for the test.
 """
@@ -83,6 +85,11 @@ VELOCITIES = OBS_NAMES[8:]
 gait's rhythm; a discriminator on ``vx`` alone could not tell the expert from slower gaits of
 its family (its ratios put a third of their weight on the expert's episodes). The postures
 (``rootz``, ``rooty``, the joint angles) are left to the skills to differ in."""
+JOINTS = OBS_NAMES[2:8]
+"""The default diversity features: the six joint angles, the legs' posture. The styles in the
+data (:func:`style_variants`) hold the expert's rhythm and shift each joint's bias, which
+moves the joints' mean angles by one to two offline standard deviations and the torso's
+height and pitch by under half of one (docs/evaluation.md, "A body we did not build")."""
 FLIP_ANGLE = math.pi / 2
 """A flip: the torso pitched past 90 degrees (issue 8)."""
 
@@ -551,19 +558,20 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, default=120, help="offline episodes")
     parser.add_argument("--runner-ups", type=int, default=0,
                         help="the search's next-fastest gaits that go into the offline data")
-    parser.add_argument("--styles", type=int, default=0,
+    parser.add_argument("--styles", type=int, default=3,
                         help="posture shifts of the expert's gait at its pace that go into "
                              "the offline data")
     parser.add_argument("--trace-episodes", type=int, default=10)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--train-seed", type=int, default=0)
     parser.add_argument("--skills", type=int, default=3)
-    parser.add_argument("--epsilon", type=float, default=0.5)
+    parser.add_argument("--epsilon", type=float, default=0.75)
     parser.add_argument("--history", type=int, default=1)
     parser.add_argument("--policy-steps", type=int, default=6000)
     parser.add_argument("--expert-features", nargs="+", default=list(VELOCITIES),
                         help="default: every velocity (the gait's pace and rhythm)")
-    parser.add_argument("--diversity-features", nargs="+", default=["rootz", "rooty"])
+    parser.add_argument("--diversity-features", nargs="+", default=list(JOINTS),
+                        help="default: the six joint angles (the legs' posture)")
     parser.add_argument("--policy-features", nargs="+", default=None,
                         help="what each policy reads (default: every observation name)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
