@@ -432,6 +432,11 @@ def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.
         # own episodes and the skills' forward speed fell to 0.1-0.5x; without it 90%
         # (docs/evaluation.md, "A body we did not build", lists every setting tried)
         "gradient_penalty": 0.0,
+        # each skill clones whole episodes in the shares its ratios give them: with per-row
+        # weights the skill that stays at the expert's episodes ran at 0.04-0.51x the expert
+        # at three training seeds, with episode weights every skill at 0.91-1.01x
+        # (docs/method.md, "Policy extraction"; `--set policy_episode_weights=false` undoes it)
+        "policy_episode_weights": True,
     }
 
 

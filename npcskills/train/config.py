@@ -121,6 +121,12 @@ class TrainConfig:
     a fall, not a goal: a skill's ratios may put weight on the start of a falling episode,
     and a policy cloned from it learns the actions that led to the fall (docs/method.md,
     "Policy extraction")."""
+    policy_episode_weights: bool = False
+    """Behaviour cloning weights each row by its skill's mean weight over the row's episode
+    instead of the row's own: the skill clones whole episodes in the shares its ratios give
+    them. Where a skill's weight varies along an episode of a gait, the per-row weights
+    over- and under-sample phases of the gait's cycle, and on HalfCheetah from files the
+    clone ran at a fraction of the gait's pace (docs/method.md, "Policy extraction")."""
     lr_mu: float = 10.0
     """Gain of the multiplier step mu_z += lr_mu / 4 * s_z * e_z, e_z the KL's excess over
     epsilon relative to epsilon, bounded to [-1, 1], s_z an adaptive step size in (0, 1]
@@ -441,6 +447,7 @@ BOUNDS: dict[str, Bound] = {
     "policy_skip_terminal_episodes": Bound(
         "a switch; train.log says how many rows it takes out", text="true or false",
     ),
+    "policy_episode_weights": Bound("a switch", text="true or false"),
     "lr_mu": Bound(
         "a multiplier step: the trainer clips |mu_z| at 5, so a huge one only makes mu bang "
         "between the bounds (a test does that at 1e6)", 0, 1_000_000, low_open=True,

@@ -81,6 +81,13 @@ class SkillTrainer:
         self.n = n
         self._absorbing_rows(ds, data)
         self.policy_skipped = self._skipped_policy_rows(ds, data)  # [N] bool, or None
+        # policy_episode_weights: each row's episode, 0..E-1, and the BC log-weights derived
+        # from the final ratios on the policy phase's first step (never saved)
+        self.policy_episode = (
+            torch.from_numpy(np.unique(ds.episode_ids, return_inverse=True)[1].reshape(-1))
+            if config.policy_episode_weights else None
+        )
+        self._episode_log_weights: Tensor | None = None  # [Z, N]
         self.members = z if self.algorithm.member_per_skill else 1
         # one state discriminator per expert-value member: smodice's members are independent
         # SMODICE experts from R_E on (own initialisation and minibatches)
@@ -660,13 +667,35 @@ class SkillTrainer:
     def _policy_step(self) -> float:
         z = self.config.skills
         idx = self._indices(z, self.n)  # [Z, B]
-        weights = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx)).exp()  # [Z, B]
+        if self.policy_episode is None:
+            log_w = self.weight_log_ratios(torch.gather(self.log_eta, 1, idx))
+        else:
+            if self._episode_log_weights is None:
+                self._episode_log_weights = self.episode_log_weights()
+            log_w = torch.gather(self._episode_log_weights, 1, idx)
+        weights = log_w.exp()  # [Z, B]
         if self.policy_skipped is not None:
             weights = weights.masked_fill(self.policy_skipped[idx], 0.0)
         log_prob = self.policies.log_prob(self.policy_inputs(idx), self.unit_actions.gather(idx))
         loss = -(weights * log_prob).mean(dim=1).sum()
         self._apply("policies", loss)
         return float(loss.detach()) / z
+
+    @torch.no_grad()
+    def episode_log_weights(self) -> Tensor:
+        """[Z, N]: every offline row's BC log-weight, the log of its skill's mean weight
+        (the clipped ratios, as BC uses them) over the row's episode
+        (``policy_episode_weights``). Each episode keeps the total weight the ratios give it,
+        spread evenly over its rows. Holds one more [Z, N] tensor through the policy phase."""
+        assert self.policy_episode is not None
+        log_w = self.weight_log_ratios(self.log_eta[:, : self.n])  # [Z, N]
+        top = log_w.max(dim=1, keepdim=True).values  # no overflow in exp
+        episode = self.policy_episode
+        count = int(episode.max()) + 1
+        sums = torch.zeros(log_w.shape[0], count, dtype=log_w.dtype)
+        sums.index_add_(1, episode, (log_w - top).exp())
+        rows = torch.bincount(episode, minlength=count).to(log_w.dtype)
+        return ((sums / rows).log() + top)[:, episode]
 
     def _apply(self, name: str, loss: Tensor, lr_scale: float = 1.0) -> None:
         optimizer = self.optimizers[name]
@@ -733,6 +762,7 @@ class SkillTrainer:
         self.policy_snapshots = dict(state.get("policy_snapshots", {}))
         self.feasible_log_eta = state.get("feasible_log_eta")
         self._reward = None
+        self._episode_log_weights = None
 
 
 @torch.no_grad()
