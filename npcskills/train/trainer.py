@@ -81,10 +81,11 @@ class SkillTrainer:
         self.n = n
         self._absorbing_rows(ds, data)
         self.policy_skipped = self._skipped_policy_rows(ds, data)  # [N] bool, or None
-        # policy_episode_weights: each row's episode, 0..E-1, and the BC log-weights derived
-        # from the final ratios on the policy phase's first step (never saved)
+        # policy_episode_weights: each row's episode, 0..E-1 (a new one where frame_steps
+        # restarts), and the BC log-weights derived from the final ratios on the policy
+        # phase's first step (never saved)
         self.policy_episode = (
-            torch.from_numpy(np.unique(ds.episode_ids, return_inverse=True)[1].reshape(-1))
+            torch.from_numpy(np.cumsum(self.frame_steps == 0) - 1)
             if config.policy_episode_weights else None
         )
         self._episode_log_weights: Tensor | None = None  # [Z, N]
