@@ -1,0 +1,110 @@
+"""Training reproduces its golden files (tests/golden/make.py): the same figures, ratios and
+policy weights bit for bit on the machine that recorded them, and within float32 noise on
+another CPU; a checkpoint recorded mid-run resumes to the same end.
+
+A failure here means the trainer's behaviour moved. If that was meant, re-record with
+``python tests/golden/make.py [--demo]`` and say why in the commit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from golden.make import CASES, HERE, Case, config_for, fingerprint, outcome, train_case
+
+RTOL, ATOL = 1e-3, 1e-4
+"""Another CPU: float32 results differ in the last bits, and a few dozen Adam steps carry
+that to about 1e-5 relative here; 1e-3 still catches any change of the computation."""
+
+TINY = [c for c in CASES if not c.slow]
+
+
+def expected(case: Case) -> dict[str, Any]:
+    out: dict[str, Any] = json.loads((HERE / case.name / "expected.json").read_text())
+    return out
+
+
+def same_machine(record: dict[str, Any]) -> bool:
+    return bool(record["fingerprint"] == fingerprint())
+
+
+def differences(a: Any, b: Any, where: str = "") -> list[str]:
+    """Where two JSON trees differ beyond RTOL/ATOL (numbers) or at all (anything else)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        if set(a) != set(b):
+            return [f"{where}: keys {sorted(set(a) ^ set(b))}"]
+        return [d for k in a for d in differences(a[k], b[k], f"{where}.{k}")]
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{where}: length {len(a)} != {len(b)}"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{where}[{i}]")]
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
+        if math.isnan(a) and math.isnan(b):
+            return []
+        return [] if math.isclose(a, b, rel_tol=RTOL, abs_tol=ATOL) else [f"{where}: {a} != {b}"]
+    return [] if a == b else [f"{where}: {a!r} != {b!r}"]
+
+
+def check(case: Case, run_dir: Path) -> None:
+    want = expected(case)
+    got, arrays = outcome(run_dir)
+    if same_machine(want):
+        changed = sorted(k for k in want["sha256"] if got["sha256"].get(k) != want["sha256"][k])
+        assert not changed, f"{case.name}: arrays changed bit for bit: {changed}"
+        assert set(got["sha256"]) == set(want["sha256"])
+        assert got["summary"] == want["summary"], differences(want["summary"], got["summary"])
+        assert got["metrics"] == want["metrics"], differences(want["metrics"], got["metrics"])
+        return
+    problems = differences(want["summary"], got["summary"], "summary")
+    problems += differences(want["metrics"], got["metrics"], "metrics")
+    if not case.slow:
+        with np.load(HERE / case.name / "expected.npz", allow_pickle=False) as old:
+            for key in old.files:
+                mine = arrays[key.replace("__", "/")]
+                if not np.allclose(mine, old[key], rtol=RTOL, atol=ATOL, equal_nan=True):
+                    problems.append(f"{key}: max |diff| {np.max(np.abs(mine - old[key])):.3g}")
+    assert not problems, f"{case.name} (recorded on another CPU): {problems[:10]}"
+
+
+@pytest.mark.parametrize("case", TINY, ids=[c.name for c in TINY])
+def test_training_reproduces_its_golden_files(case: Case, tmp_path: Path) -> None:
+    check(case, train_case(case, tmp_path))
+
+
+RESUMABLE = [c for c in TINY if c.resume_at is not None]
+
+
+@pytest.mark.parametrize("case", RESUMABLE, ids=[c.name for c in RESUMABLE])
+def test_a_recorded_checkpoint_resumes_to_the_golden_end(case: Case, tmp_path: Path) -> None:
+    """The checkpoint recorded at an early boundary (by the trainer of the recording) resumes
+    under today's code to exactly the uninterrupted run's end."""
+    from npcskills.train.config import load_config, to_dict
+    from npcskills.train.run import train
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config_for(case, tmp_path / "cache")))
+    state = torch.load(HERE / case.name / "resume.pt", weights_only=True)
+    assert state["trainer"]["phase"] != "done"  # a checkpoint from the middle of the run
+    # the recording machine's data paths, put where this checkout keeps the same files (the
+    # rest of the recorded config as it was written then)
+    state["started"]["config"]["data"] = to_dict(load_config(run_dir / "config.yaml"))["data"]
+    torch.save(state, run_dir / "checkpoint.pt")
+    train(None, resume=run_dir, quiet=True)
+    check(case, run_dir)
+
+
+DEMO = next(c for c in CASES if c.slow)
+
+
+@pytest.mark.slow
+def test_the_runner_demo_reproduces_its_golden_files(tmp_path: Path) -> None:
+    check(DEMO, train_case(DEMO, tmp_path))
