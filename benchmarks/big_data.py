@@ -132,7 +132,7 @@ def measure(config_path: str) -> dict[str, Any]:
     import torch
 
     from npcskills.train import trainer as trainer_module
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     peak = {"anon": 0}
     stop = threading.Event()

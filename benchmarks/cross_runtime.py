@@ -124,9 +124,10 @@ def compare(path: Path, flavor: str, is_bundle: bool, skills: int,
 
 def measure(run_dir: Path, out: Path) -> dict[str, Any]:
     from npcskills.exporters.onnx import export, parity_observations
-    from npcskills.exporters.run import TrainedRun
 
-    run = TrainedRun.from_run_dir(run_dir)
+    from npcskills.rundir import load_completed
+
+    run = load_completed(run_dir)
     observations = parity_observations(run)
     assets = []
     for flavor, bundle in EXPORTS:
@@ -135,7 +136,7 @@ def measure(run_dir: Path, out: Path) -> dict[str, Any]:
         manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
         for entry in manifest["files"]:
             is_bundle = entry["skill"] is None
-            figures = compare(folder / entry["file"], flavor, is_bundle, run.saved.skills,
+            figures = compare(folder / entry["file"], flavor, is_bundle, run.policies.skills,
                               observations)
             assets.append({"flavor": flavor, "file": entry["file"],
                            "parity_vs_torch": entry["parity_max_abs_diff"], **figures})
@@ -147,8 +148,8 @@ def measure(run_dir: Path, out: Path) -> dict[str, Any]:
 
     return {
         "run_dir": str(run_dir),
-        "env": run.saved.env,
-        "skills": run.saved.skills,
+        "env": run.policies.env,
+        "skills": run.policies.skills,
         "observations": {k: len(v) for k, v in observations.items()},
         "reference": f"onnxruntime {ort.__version__}, CPU, 1 thread",
         "versions": {"onnxruntime": ort.__version__, "tract": tract.version(),

@@ -28,7 +28,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 def tiny_runner_run(root: Path) -> Path:
     import yaml
 
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     demo = yaml.safe_load(
         (Path(__file__).resolve().parent.parent / "demos/runner.yaml").read_text()

@@ -33,7 +33,7 @@ import yaml
 from npcskills.exporters.onnx import export
 
 from npcskills.fileio import atomic_write_text
-from npcskills.train.run import train
+from npcskills.train.lifecycle import train
 
 EXPERT_EPISODES = 12
 """Episodes of the expert's gait in every dataset (noise 0, 0.1, 0.2 in turn): the 10% of

@@ -17,7 +17,7 @@ Issue 8, item 6. Nothing here touches the simulator's code; the trainer never se
    Observation names are HalfCheetah's documented observation (``qpos[1:]`` then ``qvel``);
    action names are the model's actuators, bounds the env's action space.
 3. **Training from the files alone** (``character: null``): DOI and the SMODICE baseline
-   through ``npcskills.train.run.train``, then the ONNX export.
+   through ``npcskills.train.lifecycle.train``, then the ONNX export.
 4. **Driving HalfCheetah-v5 through onnxruntime alone**: :mod:`npcskills.runtime` (numpy and
    onnxruntime) opens the export folder; the asset's metadata says which features it reads,
    in which order, over how many frames (``SkillController``), and the action names and
@@ -61,14 +61,14 @@ import yaml  # noqa: E402
 from npcskills.exporters.onnx import export  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from npcskills.config.loading import parse_overrides  # noqa: E402
 from npcskills.data.dataset import OfflineDataset  # noqa: E402
 from npcskills.data.traces import ExpertTraces  # noqa: E402
 from npcskills.errors import UserError  # noqa: E402
 from npcskills.evaluate.metrics import identifiability  # noqa: E402
 from npcskills.fileio import atomic_write_text  # noqa: E402
 from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
-from npcskills.train.config import parse_overrides  # noqa: E402
-from npcskills.train.run import train  # noqa: E402
+from npcskills.train.lifecycle import train  # noqa: E402
 
 ENV_ID = "HalfCheetah-v5"
 OBS_NAMES: tuple[str, ...] = (

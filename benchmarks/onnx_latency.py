@@ -31,10 +31,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import onnxruntime as ort  # noqa: E402
 from npcskills.exporters.onnx import build_model  # noqa: E402
-from npcskills.exporters.run import TrainedRun  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
 from npcskills.flavors import FLAVORS  # noqa: E402
+from npcskills.rundir import CompletedRun, load_completed  # noqa: E402
 from npcskills.runtime import session_options  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -48,13 +48,13 @@ TINY_STEPS = (
 
 def tiny_run(character: str, root: Path) -> Path:
     """A run of ``demos/<character>.yaml`` with tiny step counts (demo layer sizes)."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = REPO / "demos" / f"{character}.yaml"
     return train(config, TINY_STEPS, out=root / f"{character}-tiny", quiet=True).run_dir
 
 
-def bare_mlp(run: TrainedRun, skill: int = 0) -> bytes:
+def bare_mlp(run: CompletedRun, skill: int = 0) -> bytes:
     """Skill ``skill``'s layers alone: MatMul/Add/Relu, obs (B, D) -> (B, A)."""
     nodes, inits, x = [], [], "obs"
     for i, layer in enumerate(run.layers):
@@ -69,8 +69,10 @@ def bare_mlp(run: TrainedRun, skill: int = 0) -> bytes:
     nodes[-1].output[0] = "action"
     graph = helper.make_graph(
         nodes, "bare_mlp",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", run.saved.obs_dim])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", run.saved.act_dim])],
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT,
+                                       ["batch", run.policies.obs_dim])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT,
+                                       ["batch", run.policies.act_dim])],
         inits,
     )
     opsets = [helper.make_opsetid("", FLAVORS["native"].default_opset)]
@@ -111,14 +113,14 @@ def paired_ratio(a: list[float], b: list[float]) -> float:
     return statistics.median(x / y for x, y in zip(a, b))
 
 
-def measure(run: TrainedRun, blocks: int) -> dict[str, object]:
+def measure(run: CompletedRun, blocks: int) -> dict[str, object]:
     asset = session(build_model(run, 0, "native", FLAVORS["native"].default_opset).data)
     bundle = session(build_model(run, None, "native", FLAVORS["native"].default_opset).data)
     bare = session(bare_mlp(run))
     rng = np.random.default_rng(0)
     results: dict[str, object] = {}
     for batch in (1, 1024):
-        saved = run.saved
+        saved = run.policies
         obs = (saved.obs_mean + saved.obs_std * rng.standard_normal((batch, saved.obs_dim))).astype(
             np.float32
         )
@@ -135,11 +137,11 @@ def measure(run: TrainedRun, blocks: int) -> dict[str, object]:
             "met": ratio <= 1.1,
         }
     npcs = 1000
-    saved = run.saved
+    saved = run.policies
     obs = (saved.obs_mean + saved.obs_std * rng.standard_normal((npcs, saved.obs_dim))).astype(
         np.float32
     )
-    skills = (np.arange(npcs) % run.saved.skills).astype(np.int64)
+    skills = (np.arange(npcs) % run.policies.skills).astype(np.int64)
     t = per_call_seconds({
         "asset": lambda: asset.run(["action"], {"obs": obs}),
         "bundle": lambda: bundle.run(["action"], {"obs": obs, "skill": skills}),
@@ -165,14 +167,14 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = args.run if args.run else tiny_run("runner", Path(tmp))
-        run = TrainedRun.from_run_dir(run_dir)
+        run = load_completed(run_dir)
         figures = measure(run, args.blocks)
     print(json.dumps({
         "benchmark": "onnx_latency",
         "run": str(args.run) if args.run else "tiny on-the-fly (demos/runner.yaml layer sizes)",
-        "env": run.saved.env,
-        "layer_sizes": [run.saved.obs_dim, *run.saved.hidden, run.saved.act_dim],
-        "skills": run.saved.skills,
+        "env": run.policies.env,
+        "layer_sizes": [run.policies.obs_dim, *run.policies.hidden, run.policies.act_dim],
+        "skills": run.policies.skills,
         "onnxruntime": ort.__version__,
         "threads": 1,
         "compared_against": "bare MLP (MatMul/Add/Relu of skill 0, same sizes), same session "

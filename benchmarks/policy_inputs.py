@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
-from npcskills.train.config import load_config  # noqa: E402
+from npcskills.config.loading import load_config  # noqa: E402
 from npcskills.train.data import prepare  # noqa: E402
 from npcskills.train.trainer import SkillTrainer  # noqa: E402
 

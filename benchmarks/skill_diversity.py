@@ -23,7 +23,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from npcskills.train.run import train  # noqa: E402
+from npcskills.train.lifecycle import train  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 

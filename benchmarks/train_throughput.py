@@ -27,10 +27,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
+from npcskills.config.loading import load_config  # noqa: E402
+from npcskills.networks import EnsembleMLP, TanhGaussianPolicies  # noqa: E402
 from npcskills.train import dice  # noqa: E402
-from npcskills.train.config import load_config  # noqa: E402
 from npcskills.train.data import prepare  # noqa: E402
-from npcskills.train.networks import EnsembleMLP, TanhGaussianPolicies  # noqa: E402
 from npcskills.train.trainer import SkillTrainer  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
@@ -128,7 +128,7 @@ DEMO_WALL_GOAL_SECONDS = {"quadruped": 600.0}
 
 
 def demo_wall_times(names: list[str] | None = None) -> dict[str, float]:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     times = {}
     with tempfile.TemporaryDirectory() as out:

@@ -42,6 +42,7 @@ import npcskills
 from npcskills.errors import ParityError, UserError
 from npcskills.fileio import atomic_write_bytes, atomic_write_text, replaced_folder
 from npcskills.flavors import FLAVORS, Flavor, flavor_record
+from npcskills.rundir import CompletedRun, latest_run, load_completed
 from npcskills.runtime import (
     BUNDLE_INDEX,
     FORMAT_VERSION,
@@ -53,7 +54,6 @@ from npcskills.runtime import (
 )
 
 from .engine_kit import kit_files
-from .run import TrainedRun, latest_run
 
 __all__ = ["ParityError", "build_model", "check_parity", "export", "parity_observations"]
 
@@ -103,16 +103,16 @@ class _Graph:
         return self.op("Constant", [], name, value=tensor)
 
 
-def _normalise(g: _Graph, run: TrainedRun, obs: str) -> str:
+def _normalise(g: _Graph, run: CompletedRun, obs: str) -> str:
     """(obs - obs_mean) / obs_std, (B, I): each input column by its feature's statistics
     (the same for every frame of a stacked input). Sub and Div round exactly as torch's do, so the
     layers see bit-identical inputs (folding 1/obs_std into the first layer's weights, one
     node fewer, moved the actions by up to 5e-5 on extreme inputs; docs/asset-format.md)."""
-    x = g.op("Sub", [obs, g.const("obs_mean", run.saved.input_mean)], "obs_centred")
-    return g.op("Div", [x, g.const("obs_std", run.saved.input_std)], "obs_normalised")
+    x = g.op("Sub", [obs, g.const("obs_mean", run.policies.input_mean)], "obs_centred")
+    return g.op("Div", [x, g.const("obs_std", run.policies.input_std)], "obs_normalised")
 
 
-def _skill_mean(g: _Graph, run: TrainedRun, skill: int, x: str, prefix: str = "") -> str:
+def _skill_mean(g: _Graph, run: CompletedRun, skill: int, x: str, prefix: str = "") -> str:
     """Skill ``skill``'s MLP on normalised observations ``x`` (n, D) -> pre-tanh mean (n, A)."""
     last = len(run.layers) - 1
     for i, layer in enumerate(run.layers):
@@ -125,12 +125,12 @@ def _skill_mean(g: _Graph, run: TrainedRun, skill: int, x: str, prefix: str = ""
     return x
 
 
-def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
+def _bundle_mean(g: _Graph, run: CompletedRun, x: str) -> str:
     """Every row through its own skill's MLP only: rows are split by the ``skill`` input
     (Equal/NonZero/Gather), each skill runs on its rows, and ScatterND puts the results
     back in row order. One MLP's work in all, whatever the number of skills."""
     rows, means = [], []
-    for z in range(run.saved.skills):
+    for z in range(run.policies.skills):
         p = f"skill{z}_"
         mask = g.op("Equal", [SKILL_INPUT, g.const(f"{p}index", np.array([z]))], f"{p}mask")
         where = g.op("NonZero", [mask], f"{p}where")  # (1, n_z)
@@ -145,7 +145,7 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
     # NaN actions rather than a plausible wrong one
     rows_b = g.op("Gather", [g.op("Shape", [x], "obs_shape"), g.const("first", np.array([0]))],
                   "batch_size")  # (1,)
-    act_dim = g.const("act_dim", np.array([run.saved.act_dim]))
+    act_dim = g.const("act_dim", np.array([run.policies.act_dim]))
     shape = g.op("Concat", [rows_b, act_dim], "mean_shape",
                  axis=0)  # (2,): [B, A]
     nan = numpy_helper.from_array(np.array([np.nan], dtype=np.float32), "nan")
@@ -153,10 +153,10 @@ def _bundle_mean(g: _Graph, run: TrainedRun, x: str) -> str:
     return g.op("ScatterND", [base, order, by_skill], "mean")
 
 
-def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
+def build_model(run: CompletedRun, skill: int | None, flavor: str, opset: int) -> BuiltModel:
     """The ONNX model of skill ``skill`` (None: the bundle) in ``flavor``'s contract."""
     contract = flavor_record(flavor)
-    batch, dim, act = contract.batch_axis, run.saved.input_dim, run.saved.act_dim
+    batch, dim, act = contract.batch_axis, run.policies.input_dim, run.policies.act_dim
     g = _Graph()
     normalised = _normalise(g, run, contract.obs_input)  # (B, D)
     if skill is None:
@@ -199,18 +199,18 @@ def build_model(run: TrainedRun, skill: int | None, flavor: str, opset: int) -> 
     return BuiltModel(f"{name}.onnx", skill, model.SerializeToString(deterministic=True), metadata)
 
 
-def _action(g: _Graph, run: TrainedRun, contract: Flavor, mean: str) -> str:
+def _action(g: _Graph, run: CompletedRun, contract: Flavor, mean: str) -> str:
     """The deterministic action from the pre-tanh mean, named ``contract.action_output``."""
     if contract.action_space == "unit" or (
-        np.all(run.saved.action_low == -1.0) and np.all(run.saved.action_high == 1.0)
+        np.all(run.policies.action_low == -1.0) and np.all(run.policies.action_high == 1.0)
     ):
         return g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
     unit = g.op("Tanh", [mean], "action_unit")
     # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm in
     # onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at batch 1024
     # (docs/asset-format.md); the off-diagonal zeros add exact zeros
-    half = np.diag((run.saved.action_high - run.saved.action_low) / 2)  # (A, A)
-    mid = (run.saved.action_high + run.saved.action_low) / 2  # (A,)
+    half = np.diag((run.policies.action_high - run.policies.action_low) / 2)  # (A, A)
+    mid = (run.policies.action_high + run.policies.action_low) / 2  # (A,)
     scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")
     return g.op("Add", [scaled, g.const("action_mid", mid)], contract.action_output)
 
@@ -238,12 +238,12 @@ def _outputs(
     return infos
 
 
-def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> str:
+def _doc_string(run: CompletedRun, skill: int | None, flavor: str, units: str) -> str:
     c = flavor_record(flavor)
-    count = run.saved.skills
+    count = run.policies.skills
     which = f"skill {skill} of {count}" if skill is not None else f"all {count} skills"
     extra = f" + {SKILL_INPUT} int64 [{c.batch_axis}]" if skill is None else ""
-    saved = run.saved
+    saved = run.policies
     frames = (
         f" (the last {saved.history} frames of {len(saved.policy_features)} features, oldest "
         f"first, zeros before an episode's start; stacked by {c.stacking})"
@@ -253,7 +253,7 @@ def _doc_string(run: TrainedRun, skill: int | None, flavor: str, units: str) -> 
         f"npcskills {which} for {run.env_id or 'a game (no npcskills character)'}, run "
         f"{run.run_id}. {c.obs_input} float32 [{c.batch_axis}, {saved.input_dim}]{frames}"
         f"{extra} -> "
-        f"{c.action_output} float32 [{c.batch_axis}, {run.saved.act_dim}] in {units}: the "
+        f"{c.action_output} float32 [{c.batch_axis}, {run.policies.act_dim}] in {units}: the "
         "deterministic action, observation normalisation and action scaling inside the graph. "
         f"Flavor {flavor}. Metadata keys: see docs/asset-format.md."
     )
@@ -264,52 +264,52 @@ def _f32(value: float) -> float:
     return float(str(np.float32(value)))
 
 
-def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]:
+def _metadata(run: CompletedRun, skill: int | None, flavor: str) -> dict[str, str]:
     version = re.search(r"-v(\d+)$", run.env_id or "")
     kl: float | list[float] = (
-        run.saved.kl_estimates[skill] if skill is not None else list(run.saved.kl_estimates)
+        run.policies.kl_estimates[skill] if skill is not None else list(run.policies.kl_estimates)
     )
     meta = {
         "npcskills.format_version": FORMAT_VERSION,
         "npcskills.version": npcskills.__version__,
         "model.flavor": flavor,
-        "env.name": run.saved.env or "",
+        "env.name": run.policies.env or "",
         "env.id": run.env_id or "",
         "env.version": version.group(1) if version else "",
-        "obs.names": json.dumps(run.saved.input_names),
-        "obs.dim": str(run.saved.input_dim),
-        "obs.mean": json.dumps([_f32(v) for v in run.saved.input_mean]),
-        "obs.std": json.dumps([_f32(v) for v in run.saved.input_std]),
-        "action.names": json.dumps(list(run.saved.action_names)),
-        "action.dim": str(run.saved.act_dim),
-        "action.low": json.dumps([_f32(v) for v in run.saved.action_low]),
-        "action.high": json.dumps([_f32(v) for v in run.saved.action_high]),
+        "obs.names": json.dumps(run.policies.input_names),
+        "obs.dim": str(run.policies.input_dim),
+        "obs.mean": json.dumps([_f32(v) for v in run.policies.input_mean]),
+        "obs.std": json.dumps([_f32(v) for v in run.policies.input_std]),
+        "action.names": json.dumps(list(run.policies.action_names)),
+        "action.dim": str(run.policies.act_dim),
+        "action.low": json.dumps([_f32(v) for v in run.policies.action_low]),
+        "action.high": json.dumps([_f32(v) for v in run.policies.action_high]),
         "action.space": flavor_record(flavor).action_space,
-        "control.dt": repr(run.saved.control_dt),
+        "control.dt": repr(run.policies.control_dt),
         "skill.index": str(skill) if skill is not None else BUNDLE_INDEX,
-        "skill.count": str(run.saved.skills),
+        "skill.count": str(run.policies.skills),
         "skill.name": f"skill_{skill}" if skill is not None else "bundle",
-        "train.algorithm": run.saved.algorithm,
-        "train.epsilon": repr(run.saved.epsilon),
+        "train.algorithm": run.policies.algorithm,
+        "train.epsilon": repr(run.policies.epsilon),
         "train.kl_estimate": json.dumps(kl),
         "train.run_id": run.run_id,
         "train.config_sha256": run.config_sha256,
-        "data.sha256": run.saved.data_sha256,
-        "obs.history": str(run.saved.history),
-        "obs.frame_names": json.dumps(list(run.saved.policy_features)),
+        "data.sha256": run.policies.data_sha256,
+        "obs.history": str(run.policies.history),
+        "obs.frame_names": json.dumps(list(run.policies.policy_features)),
     }
     assert tuple(meta) == METADATA_KEYS + HISTORY_KEYS, "the runtime's keys and these differ"
     return meta
 
 
 # -- parity ---------------------------------------------------------------------------------
-def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+def torch_reference(run: CompletedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
     """Every skill's deterministic action in [-1, 1] from the torch policy on policy inputs
     ``obs`` (B, I): (Z, B, A)."""
     import torch
 
     with torch.no_grad():
-        saved = run.saved
+        saved = run.policies
         x = (torch.from_numpy(obs) - torch.tensor(saved.input_mean)) / torch.tensor(
             saved.input_std
         )
@@ -317,9 +317,9 @@ def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.flo
     return unit
 
 
-def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
+def parity_observations(run: CompletedRun) -> dict[str, NDArray[np.float32]]:
     """The offline policy inputs saved at training time and extreme inputs, each (N, I)."""
-    saved = run.saved
+    saved = run.policies
     rows, lo, hi = saved.parity_observations, saved.data_low, saved.data_high  # (R,I), (I,), (I,)
     mean, std, dim = saved.input_mean, saved.input_std, saved.input_dim
     rng = np.random.default_rng(0)
@@ -337,16 +337,16 @@ def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
     return {"dataset": np.array(rows), "extreme": np.concatenate(extremes).astype(np.float32)}
 
 
-def parity_tolerance(run: TrainedRun, flavor: str) -> float:
+def parity_tolerance(run: CompletedRun, flavor: str) -> float:
     """:data:`PARITY_TOLERANCE` in the output's units: float32 cannot do better than a few
     1e-8 of the half range, so bounds wider than [-1, 1] widen it in proportion."""
     if flavor_record(flavor).action_space == "unit":
         return PARITY_TOLERANCE
-    half = float(np.max((run.saved.action_high - run.saved.action_low) / 2))
+    half = float(np.max((run.policies.action_high - run.policies.action_low) / 2))
     return PARITY_TOLERANCE * max(1.0, half)
 
 
-def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
+def check_parity(run: CompletedRun, built: BuiltModel, flavor: str,
                  observations: dict[str, NDArray[np.float32]]) -> float:
     """Max |onnxruntime - torch| over ``observations``; ParityError above the tolerance."""
     import onnxruntime as ort
@@ -357,15 +357,16 @@ def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
                                    providers=["CPUExecutionProvider"])
     worst, worst_at = 0.0, ""
     for kind, obs in observations.items():
-        skills = np.arange(run.saved.skills)
+        skills = np.arange(run.policies.skills)
         if built.skill is None:  # every row under every skill
-            feed_obs, rows_skill = np.tile(obs, (run.saved.skills, 1)), np.repeat(skills, len(obs))
+            feed_obs = np.tile(obs, (run.policies.skills, 1))
+            rows_skill = np.repeat(skills, len(obs))
         else:
             feed_obs, rows_skill = obs, np.full(len(obs), built.skill)
         unit = torch_reference(run, feed_obs)  # (Z, N, A)
         expected = unit[rows_skill, np.arange(len(feed_obs))]  # (N, A)
         if contract.action_space == "character":
-            low, high = run.saved.action_low, run.saved.action_high
+            low, high = run.policies.action_low, run.policies.action_high
             expected = low + (expected + 1.0) / 2.0 * (high - low)
         feeds: dict[str, NDArray[Any]] = {contract.obs_input: feed_obs}
         if built.skill is None:
@@ -410,7 +411,7 @@ def export(
     if bundle and opset < BUNDLE_MIN_OPSET:
         raise UserError(f"--bundle needs --opset {BUNDLE_MIN_OPSET} or higher (ScatterND)")
     run_dir = latest_run(runs_root) if run_dir is None else run_dir
-    run = TrainedRun.from_run_dir(run_dir)
+    run = load_completed(run_dir)
     if out is None:
         out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
     if out.exists() and not out.is_dir():
@@ -418,7 +419,7 @@ def export(
     if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
         raise UserError(f"{out}: holds files but no {MANIFEST}; an export replaces its whole "
                         "folder, so give a new or empty folder, or an earlier export's")
-    models = [build_model(run, z, flavor, opset) for z in range(run.saved.skills)]
+    models = [build_model(run, z, flavor, opset) for z in range(run.policies.skills)]
     if bundle:
         models.append(build_model(run, None, flavor, opset))
     observations = parity_observations(run)
@@ -443,9 +444,9 @@ def export(
         "flavor": flavor,
         "opset": opset,
         "run_id": run.run_id,
-        "env": run.saved.env,
+        "env": run.policies.env,
         "env_id": run.env_id,
-        "skills": run.saved.skills,
+        "skills": run.policies.skills,
         "parity": {
             "tolerance_per_unit_half_range": PARITY_TOLERANCE,
             "observations": {k: len(v) for k, v in observations.items()},

@@ -61,7 +61,7 @@ def init_command(character: str, out: Path, force: bool) -> None:
     \b
     Example: npcskills init runner -o demo.yaml && npcskills train demo.yaml
     """
-    from npcskills.train.starter import write_starter
+    from npcskills.config.starter import write_starter
 
     write_starter(character, out, force=force)
     click.echo(f"wrote {out}; train it with: npcskills train {out}")
@@ -204,10 +204,12 @@ def train_command(
     \b
     Example: npcskills train demo.yaml --set skills=3
     """
-    from npcskills.train.run import skills_table, train
+    from npcskills.evaluate.selection import select_policies
+    from npcskills.train.lifecycle import train
+    from npcskills.train.summary import skills_table
 
     result = train(config, overrides, out=out, resume=resume, quiet=quiet,
-                   allow_data_change=allow_dataset_change)
+                   allow_data_change=allow_dataset_change, selector=select_policies)
     summary = result.summary
     # a run from a game's own files has no character: name its dataset instead
     source = summary["env"] or f"the dataset {Path(summary['data']['dataset']).name}"

@@ -31,19 +31,24 @@ import io
 import json
 import math
 import os
+import pickle
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import torch
 from numpy.typing import NDArray
 
+from npcskills.config.loading import dump_yaml, load_config
+from npcskills.config.schema import TrainConfig
+from npcskills.data.traces import ExpertTraces
+from npcskills.envs import env_id as make_env_id
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_bytes, atomic_write_text, file_sha256
-
-if TYPE_CHECKING:
-    from npcskills.train.config import TrainConfig
-    from npcskills.train.networks import TanhGaussianPolicies
+from npcskills.networks import TanhGaussianPolicies
+from npcskills.stacking import episode_steps, stack_offline, stacked_names
 
 CONFIG = "config.yaml"
 CHECKPOINT = "checkpoint.pt"
@@ -139,8 +144,6 @@ class SavedPolicies:
     @property
     def input_names(self) -> list[str]:
         """The I input columns' names, oldest frame first (npcskills.stacking)."""
-        from npcskills.stacking import stacked_names
-
         return stacked_names(self.policy_features, self.history)
 
     @property
@@ -158,8 +161,6 @@ class SavedPolicies:
 
     def network(self) -> TanhGaussianPolicies:
         """The torch policies, rebuilt from the saved weights (eval mode)."""
-        from npcskills.train.networks import TanhGaussianPolicies
-
         try:
             return TanhGaussianPolicies.from_state(
                 self.skills, self.input_dim, self.act_dim, list(self.hidden), self.state_dict
@@ -169,8 +170,6 @@ class SavedPolicies:
             raise UserError(f"{self.where}: the policy weights do not fit ({detail})") from None
 
     def to_payload(self) -> dict[str, Any]:
-        import torch
-
         def t(a: NDArray[np.float32]) -> torch.Tensor:
             return torch.from_numpy(np.array(a, dtype=np.float32))
 
@@ -220,8 +219,6 @@ class SavedPolicies:
         missing = [k for k in keys if k not in payload]
         if missing:
             raise UserError(f"{where}: missing {', '.join(missing)}")
-
-        import torch
 
         def checked(key: str, ok: Any, expected: str) -> Any:
             value = payload[key]
@@ -283,10 +280,6 @@ class SavedPolicies:
 def torch_load(path: Path) -> Any:
     """``torch.load(weights_only=True)`` of a run file, or one line saying why it cannot be
     read (torch's refusal of a pickled object is eight lines; this is one)."""
-    import pickle
-
-    import torch
-
     try:
         return torch.load(path, weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -311,8 +304,6 @@ def parity_sample(
     """The policy inputs ``(R, history * P)`` of up to :data:`PARITY_ROWS` evenly spaced
     offline rows (``columns`` of each row's last ``history`` frames, zeros before its
     episode's start), and the per-column min and max over every row's input."""
-    from npcskills.stacking import episode_steps, stack_offline
-
     steps = episode_steps(episode_ids)
     n = len(observations)
     rows = np.unique(np.linspace(0, n - 1, min(n, PARITY_ROWS)).astype(np.int64))
@@ -342,8 +333,18 @@ class Ratios:
 
 
 @dataclass(frozen=True)
+class Layer:
+    """One ensemble linear layer of the policies' mean, ``y = x @ weight + bias`` for every
+    skill (ReLU between consecutive layers)."""
+
+    weight: NDArray[np.float32]  # (Z, in, out)
+    bias: NDArray[np.float32]  # (Z, out)
+
+
+@dataclass(frozen=True)
 class CompletedRun:
-    """A completed run directory, checked: summary, config and policies."""
+    """A completed run directory, checked: summary, config and policies; the one view of a
+    finished run that export, eval, report and demo read (everything else on demand)."""
 
     path: Path
     summary: dict[str, Any]
@@ -354,6 +355,59 @@ class CompletedRun:
     @property
     def run_id(self) -> str:
         return str(self.summary.get("run_id") or self.path.name)
+
+    @property
+    def skills(self) -> int:
+        return self.policies.skills
+
+    @property
+    def character(self) -> str | None:
+        """The built-in character the run trained on (None: a game's own files)."""
+        return self.policies.env
+
+    @property
+    def simulator(self) -> str:
+        """The character whose simulator runs this run's skills (eval, report, demo); a run
+        from a game's own files has none (one line saying so)."""
+        if self.policies.env is None:
+            raise UserError(
+                f"{self.path}: trained on a game's own data (no character), so there is no "
+                "simulator to evaluate it in")
+        return self.policies.env
+
+    @cached_property
+    def env_id(self) -> str | None:
+        """The Gymnasium id (resolved from the character for runs that did not save it)."""
+        saved = self.policies
+        if saved.env is not None and saved.env_id is None:
+            return make_env_id(saved.env)
+        return saved.env_id
+
+    @cached_property
+    def network(self) -> TanhGaussianPolicies:
+        """The torch policies (eval mode), rebuilt once."""
+        return self.policies.network()
+
+    @cached_property
+    def layers(self) -> tuple[Layer, ...]:
+        """The layers of the policies' deterministic pre-tanh mean, as float32 arrays: the
+        last one cut to the A mean outputs (``TanhGaussianPolicies.mean_layers``)."""
+        return tuple(Layer(np.ascontiguousarray(w.numpy(), dtype=np.float32),
+                           np.ascontiguousarray(b.numpy(), dtype=np.float32))
+                     for w, b in self.network.mean_layers())
+
+    @cached_property
+    def traces(self) -> ExpertTraces:
+        """The expert traces the run trained on (:attr:`traces_path`, checked), read once."""
+        return ExpertTraces.load(self.traces_path)
+
+    @property
+    def expert_features(self) -> tuple[str, ...]:
+        return tuple(self.config.features.expert or self.traces.feature_names)
+
+    @property
+    def diversity_features(self) -> tuple[str, ...]:
+        return tuple(self.config.features.diversity or self.policies.observation_names)
 
     @property
     def config_sha256(self) -> str:
@@ -442,8 +496,6 @@ def read_config_text(run_dir: Path) -> str:
 
 def load_completed(run_dir: Path) -> CompletedRun:
     """A completed run (UserError naming the file when something is missing or wrong)."""
-    from npcskills.train.config import load_config
-
     summary = read_summary(run_dir)
     config_text = read_config_text(run_dir)
     policies_path = run_dir / POLICIES
@@ -532,14 +584,10 @@ def log_path(run_dir: Path) -> Path:
 
 
 def write_config(run_dir: Path, config: TrainConfig) -> None:
-    from npcskills.train.config import dump_yaml
-
     atomic_write_text(run_dir / CONFIG, dump_yaml(config))
 
 
 def read_config(run_dir: Path) -> TrainConfig:
-    from npcskills.train.config import load_config
-
     read_config_text(run_dir)  # the one-line error when it is missing
     return load_config(run_dir / CONFIG)
 
@@ -557,8 +605,6 @@ class Checkpoint:
 
 
 def save_checkpoint(run_dir: Path, checkpoint: Checkpoint) -> None:
-    import torch
-
     buffer = io.BytesIO()
     torch.save({"trainer": checkpoint.trainer, "wall_seconds": checkpoint.wall_seconds,
                 "started": checkpoint.started}, buffer)
@@ -657,8 +703,6 @@ def write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
 
 
 def write_policies(run_dir: Path, policies: SavedPolicies) -> None:
-    import torch
-
     buffer = io.BytesIO()
     torch.save(policies.to_payload(), buffer)
     atomic_write_bytes(run_dir / POLICIES, buffer.getvalue())

@@ -17,26 +17,27 @@ line on stderr).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from npcskills.config.bounds import BOUNDS, check_data_paths
+from npcskills.config.loading import config_from_dict, load_config, parse_overrides, to_dict
+from npcskills.config.schema import TrainConfig
 from npcskills.errors import UserError
-from npcskills.train.config import (
-    BOUNDS,
-    TrainConfig,
-    check_data_paths,
-    config_from_dict,
-    load_config,
-    parse_overrides,
-    to_dict,
-)
-from npcskills.train.run import COVERAGE_ACCURACY  # the threshold training warns at
+from npcskills.fileio import finite_for_json
+from npcskills.train.data import PreparedData, prepare
+from npcskills.train.shaping import holdout_split
+from npcskills.train.summary import COVERAGE_ACCURACY  # the threshold training warns at
+from npcskills.train.trainer import SkillTrainer
 
 HOLDOUT_SHARE = 0.2
 """Share of the episodes (of the rows, for a single episode) the fit never sees."""
@@ -127,7 +128,13 @@ def _config(
     report: Report,
 ) -> TrainConfig:
     if config_path is not None:
-        config = load_config(config_path, overrides)
+        notes: list[str] = []
+        warnings: list[str] = []
+        config = load_config(config_path, overrides, notes, warnings)
+        for line in notes:
+            report.add("note", "config", line)
+        for line in warnings:
+            report.add("warning", "config", line)
         raw = to_dict(config)
     elif dataset is not None and traces is not None:
         raw = {"character": None, **parse_overrides(overrides)}
@@ -142,16 +149,15 @@ def _config(
     report.add("ok", "config", f"{where}: all {len(BOUNDS)} keys within their bounds "
                "(docs/training.md, \"Bounds\")")
     cores = os.cpu_count() or 1
-    if config.threads > cores:
-        report.add("warning", "config", f"'threads' is {config.threads}, this machine has "
+    if config.optimiser.threads > cores:
+        report.add("warning", "config", f"'optimiser.threads' is {config.optimiser.threads}, "
+                   f"this machine has "
                    f"{cores} cores (more threads than cores only slow a run)")
     check_data_paths(config)
     return config
 
 
-def _data(config: TrainConfig, report: Report, progress: bool) -> Any:
-    from npcskills.train.data import prepare
-
+def _data(config: TrainConfig, report: Report, progress: bool) -> PreparedData:
     notes: list[str] = []
     data = prepare(config, notes, progress=progress)
     ds, tr = data.dataset, data.traces
@@ -183,8 +189,6 @@ def _data(config: TrainConfig, report: Report, progress: bool) -> Any:
 def _split(episode_ids: np.ndarray, share: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Fit and held-out row indices: whole episodes (the trainer's own split) when there
     are several, else the last ``share`` of the one episode's rows."""
-    from npcskills.train.trainer import holdout_split
-
     fit, held = holdout_split(episode_ids, share, seed)
     if len(held):
         return fit.numpy(), held.numpy()
@@ -193,14 +197,10 @@ def _split(episode_ids: np.ndarray, share: float, seed: int) -> tuple[np.ndarray
     return rows[:cut], rows[cut:]
 
 
-def _fit(config: TrainConfig, data: Any, report: Report) -> None:
+def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     """Phase 0 by the trainer on the fit rows; accuracy on the held-out rows."""
-    import torch
-
-    from npcskills.train.trainer import SkillTrainer
-
     started = time.perf_counter()
-    torch.set_num_threads(config.threads)  # as train does: fixed, so the figures repeat
+    torch.set_num_threads(config.optimiser.threads)  # as train does: fixed, so the figures repeat
     torch.use_deterministic_algorithms(True)
     ds, seed = data.dataset, config.seed
     fit_o, held_o = _split(ds.episode_ids, HOLDOUT_SHARE, seed)
@@ -224,15 +224,11 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
     # Phase 0 of one expert, as doi and bc train it (smodice trains one per skill)
     one = dataclasses.replace(config, algorithm="doi")
     trainer = SkillTrainer(one, fit_data)
-    trainer.run(should_stop=lambda: trainer.phase not in ("discriminator", "expert_value"))
+    trainer.run(should_stop=lambda: trainer.progress().phase
+                not in ("discriminator", "expert_value"))
 
     def logits(states: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(states)  # [H, E], normalised
-        if trainer.absorbing:
-            x = torch.cat([x, torch.zeros(len(x), 1)], dim=1)  # real rows: flag 0
-        with torch.no_grad():
-            out: torch.Tensor = trainer.state_disc(x)[0, :, 0]  # [H]
-        return out
+        return trainer.expert_logits(torch.from_numpy(states))[0]  # [H]
 
     expert_held = data.expert_states[held_e]
     offline_held = data.normalise(ds.observations[held_o])[:, data.expert_columns]
@@ -248,8 +244,8 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
         held_out_rows={"offline": int(len(held_o)), "expert": int(len(held_e))},
         offline_kl_to_expert=kl if math.isfinite(kl) else None,
         fit_seconds=round(seconds, 2),
-        fit_steps={"discriminator": config.discriminator_steps,
-                   "expert_value": config.expert_value_steps},
+        fit_steps={"discriminator": config.ratios.discriminator_steps,
+                   "expert_value": config.ratios.expert_value_steps},
     )
     verdict = (
         f"the traces are not covered (>= {COVERAGE_ACCURACY}): the offline data hold no "
@@ -261,8 +257,9 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
         "warning" if accuracy >= COVERAGE_ACCURACY else "ok",
         "fit",
         f"expert vs offline accuracy {accuracy:.3f} on held-out episodes "
-        f"({trainer.expert_accuracy:.3f} on the fit rows; {config.discriminator_steps} "
-        f"discriminator and {config.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
+        f"({trainer.expert_accuracy:.3f} on the fit rows; "
+        f"{config.ratios.discriminator_steps} discriminator and "
+        f"{config.ratios.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
     )
     report.add(
         "ok" if math.isfinite(kl) else "warning",
@@ -276,11 +273,6 @@ def _fit(config: TrainConfig, data: Any, report: Report) -> None:
 def show(report: Report, as_json: bool) -> int:
     """Print ``report`` (text or one JSON line) on stdout, each error and warning also as
     one line on stderr; returns the exit status."""
-    import json
-    import sys
-
-    from npcskills.fileio import finite_for_json
-
     if as_json:
         print(json.dumps(finite_for_json(report.to_json())))
     else:

@@ -13,21 +13,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from npcskills.config.loading import parse_overrides
 from npcskills.data.collect import collect, dataset_to_traces
 
 TINY = [
     "skills=2",
-    "hidden=[16]",
-    "policy_hidden=[16]",
-    "batch_size=128",
-    "discriminator_steps=20",
-    "expert_value_steps=20",
-    "skill_init_steps=5",
-    "outer_iterations=2",
-    "value_steps=5",
-    "skill_steps=5",
-    "policy_steps=10",
+    "networks.hidden=[16]",
+    "networks.policy_hidden=[16]",
+    "optimiser.batch_size=128",
+    "ratios.discriminator_steps=20",
+    "ratios.expert_value_steps=20",
+    "loop.skill_init_steps=5",
+    "loop.outer_iterations=2",
+    "loop.value_steps=5",
+    "loop.skill_steps=5",
+    "extraction.steps=10",
 ]
 """A training of seconds on the files below (what the accepted cases train with)."""
 
@@ -58,21 +60,25 @@ CASES: tuple[Case, ...] = (
     Case("seed overflow", _train("seed=99999999999999999999"), 2, ("'seed'", "4294967295")),
     Case("epsilon inf", _train("epsilon=.inf"), 2, ("'epsilon'", "inf")),
     Case("epsilon nan", _train("epsilon=.nan"), 2, ("'epsilon'", "nan")),
-    Case("hidden huge", _train("hidden=[200000,200000]"), 2, ("'hidden'", "4096")),
-    Case("hidden too deep", _train("hidden=[8,8,8,8,8,8,8,8,8]"), 2, ("'hidden'", "layers")),
-    Case("threads huge", _train("threads=100000"), 2, ("'threads'", "256"), slow=True),
-    Case("batch huge", _train("batch_size=1000000000"), 2, ("'batch_size'", "131072")),
+    Case("hidden huge", _train("networks.hidden=[200000,200000]"), 2,
+         ("'networks.hidden'", "4096")),
+    Case("hidden too deep", _train("networks.hidden=[8,8,8,8,8,8,8,8,8]"), 2,
+         ("'networks.hidden'", "layers")),
+    Case("threads huge", _train("optimiser.threads=100000"), 2,
+         ("'optimiser.threads'", "256"), slow=True),
+    Case("batch huge", _train("optimiser.batch_size=1000000000"), 2,
+         ("'optimiser.batch_size'", "131072")),
     Case("skills 1000", _train("skills=1000"), 2, ("'skills'", "64")),
-    Case("mu_init nan", _train("mu_init=.nan"), 2, ("'mu_init'", "nan")),
-    Case("mu_init inf", _train("mu_init=.inf"), 2, ("'mu_init'", "inf")),
-    Case("lr nan", _train("lr=.nan"), 2, ("'lr'", "nan")),
-    Case("lr inf", _train("lr=.inf"), 2, ("'lr'", "inf")),
-    Case("steps huge", _train("policy_steps=1000000000"), 2, ("'policy_steps'",)),
+    Case("mu_init nan", _train("loop.mu_init=.nan"), 2, ("'loop.mu_init'", "nan")),
+    Case("mu_init inf", _train("loop.mu_init=.inf"), 2, ("'loop.mu_init'", "inf")),
+    Case("lr nan", _train("optimiser.lr=.nan"), 2, ("'optimiser.lr'", "nan")),
+    Case("lr inf", _train("optimiser.lr=.inf"), 2, ("'optimiser.lr'", "inf")),
+    Case("steps huge", _train("extraction.steps=1000000000"), 2, ("'extraction.steps'",)),
     Case("bool as int", _train("skills=true"), 2, ("'skills'", "must be int", "True")),
     Case("bool as float", _train("epsilon=yes"), 2, ("'epsilon'", "must be float", "True")),
-    Case("diversity []", _train("diversity_features=[]"), 2,
-         ("'diversity_features'", "empty", "null")),
-    Case("expert []", _train("expert_features=[]"), 2, ("'expert_features'", "empty")),
+    Case("diversity []", _train("features.diversity=[]"), 2,
+         ("'features.diversity'", "empty", "null")),
+    Case("expert []", _train("features.expert=[]"), 2, ("'features.expert'", "empty")),
     Case("300-char name", _train(f"data.traces={LONG_NAME}.npz"), 2,
          ("'data.traces'", "255")),
     Case("4.5 kB path", _train(f"data.dataset=/{LONG_PATH}.npz"), 2,
@@ -85,7 +91,7 @@ CASES: tuple[Case, ...] = (
          ("'data.cache_dir'", "afile", "is a file")),
     Case("text named .npz", _train("data.dataset={dir}/text.npz"), 2,
          ("text.npz", "not an .npz", "zip")),
-    Case("batch above data", _validate("--set", "batch_size=100000"), 1,
+    Case("batch above data", _validate("--set", "optimiser.batch_size=100000"), 1,
          ("warning", "batch_size 100000", "whole")),
     # -- dataset metadata ----------------------------------------------------------------------
     Case("control_dt true", _train("data.dataset={dir}/dt_true.npz"), 2,
@@ -125,8 +131,8 @@ CASES: tuple[Case, ...] = (
                                  "{dir}/t.npz", *(a for s in TINY for a in ("--set", s))),
          0, ("validate", "ok")),
     # the default lr needs over 1000 discriminator steps even for traces 70 std away
-    Case("validate uncovered", _validate("--traces", "{dir}/far.csv", "--set", "lr=0.01",
-                                         "--set", "discriminator_steps=200"), 1,
+    Case("validate uncovered", _validate("--traces", "{dir}/far.csv", "--set", "optimiser.lr=0.01",
+                                         "--set", "ratios.discriminator_steps=200"), 1,
          ("warning", "not covered")),
     Case("validate mismatch", _validate("--traces", "{dir}/walker.csv"), 2,
          ("walker.csv", "torso_height")),
@@ -163,11 +169,10 @@ def make_inputs(folder: Path) -> None:
     expert, _ = collect("runner", "expert", episodes=2, seed=4, progress=False)
     traces = dataset_to_traces(expert)
     traces.save(folder / "t.npz")
-    (folder / "cfg.yaml").write_text(
-        "character: null\ndata: {dataset: d.npz, traces: t.npz}\n"
-        "expert_features: [vx, goal_dx]\ndiversity_features: [y]\n"
-        + "".join(f"{s.replace('=', ': ')}\n" for s in TINY)
-    )
+    (folder / "cfg.yaml").write_text(yaml.safe_dump(_merged(
+        {"character": None, "data": {"dataset": "d.npz", "traces": "t.npz"},
+         "features": {"expert": ["vx", "goal_dx"], "diversity": ["y"]}},
+        parse_overrides(TINY))))
     (folder / "adir").mkdir(exist_ok=True)
     (folder / "afile").write_text("a file, not a folder\n")
     (folder / "text.npz").write_text("observations,actions\n1,2\n")
@@ -204,3 +209,10 @@ def make_inputs(folder: Path) -> None:
     far[:, 1 + names.index("vx")] += 50.0  # far outside anything the offline data visits
     _csv(folder / "far.csv", header, far)
     _csv(folder / "walker.csv", ["episode", "torso_height"], table[:, :2])
+
+
+def _merged(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and key in out else value
+    return out

@@ -1,5 +1,5 @@
-"""``policy_episode_weights``: behaviour cloning weights every row by its skill's mean weight
-over the row's episode (docs/method.md, "Policy extraction").
+"""``extraction.weights: episode``: behaviour cloning weights every row by its skill's mean
+weight over the row's episode (docs/method.md, "Policy extraction").
 
 On the tabular problem of test_dice_exact: the ratios are set by hand, the expected weights
 are computed here with numpy from the dataset's episode ids, and a policy step over the
@@ -16,8 +16,9 @@ import pytest
 import torch
 from test_dice_exact import _config, _tabular_files
 
-from npcskills.train.config import config_from_dict
+from npcskills.config.loading import config_from_dict
 from npcskills.train.data import prepare
+from npcskills.train.extraction import bc_weights
 from npcskills.train.trainer import SkillTrainer
 
 SKILLS = 2
@@ -33,7 +34,7 @@ def _trainer(root: Path, **overrides: object) -> tuple[SkillTrainer, np.ndarray]
     ))
     trainer = SkillTrainer(config, prepare(config, []))
     generator = torch.Generator().manual_seed(3)
-    trainer.log_eta = 2.0 * torch.randn(trainer.log_eta.shape, generator=generator)
+    trainer.state.log_eta = 2.0 * torch.randn(trainer.state.log_eta.shape, generator=generator)
     with np.load(dataset, allow_pickle=False) as raw:
         episode_ids = raw["episode_ids"]
     return trainer, episode_ids
@@ -47,11 +48,16 @@ def _episode_means(weights: np.ndarray, episode_ids: np.ndarray) -> np.ndarray:
     return out
 
 
+def _rows(trainer: SkillTrainer) -> torch.Tensor:
+    n = trainer.data.n
+    return torch.arange(n).expand(SKILLS, n)
+
+
 def _loss_by_hand(trainer: SkillTrainer, weights: np.ndarray) -> float:
-    rows = torch.arange(trainer.n).expand(SKILLS, trainer.n)
+    rows, data = _rows(trainer), trainer.data
     with torch.no_grad():
-        log_prob = trainer.policies.log_prob(
-            trainer.policy_inputs(rows), trainer.unit_actions.gather(rows)
+        log_prob = trainer.state.networks.policies.log_prob(
+            data.policy.of(rows), data.unit_actions.gather(rows)
         )
     w = torch.from_numpy(weights).to(log_prob.dtype)
     return float(-(w * log_prob).mean(dim=1).sum()) / SKILLS
@@ -59,23 +65,25 @@ def _loss_by_hand(trainer: SkillTrainer, weights: np.ndarray) -> float:
 
 @pytest.mark.parametrize("clip", [None, 1.0])
 def test_each_row_gets_its_episodes_mean_weight(tmp_path: Path, clip: float | None) -> None:
-    trainer, episode_ids = _trainer(tmp_path / "on", policy_episode_weights=True,
-                                    log_ratio_clip=clip)
-    log_eta = trainer.log_eta[:, : trainer.n].numpy().astype(np.float64)
+    trainer, episode_ids = _trainer(tmp_path / "on", extraction={"weights": "episode"},
+                                    ratios={"log_ratio_clip": clip})
+    state = trainer.state
+    log_eta = state.log_eta[:, : trainer.data.n].numpy().astype(np.float64)
     used = np.exp(log_eta if clip is None else np.clip(log_eta, -clip, clip))
     expected = _episode_means(used, episode_ids)
     assert len(np.unique(episode_ids)) == 12 and not np.allclose(expected, used)
-    got = trainer.episode_log_weights().exp().numpy()
+    got = bc_weights(trainer.context, state, None)(_rows(trainer)).numpy()
     np.testing.assert_allclose(got, expected, rtol=1e-5)
     # the policy step clones with exactly those weights
-    assert trainer.config.batch_size >= trainer.n  # every row, no draw
+    assert trainer.config.optimiser.batch_size >= trainer.data.n  # every row, no draw
     by_hand = _loss_by_hand(trainer, expected)  # before the step moves the policies
-    np.testing.assert_allclose(trainer._policy_step(), by_hand, rtol=1e-5)
+    np.testing.assert_allclose(trainer.phases["policy"].step(state), by_hand, rtol=1e-5)
 
 
 def test_off_each_row_keeps_its_own_weight(tmp_path: Path) -> None:
     trainer, episode_ids = _trainer(tmp_path / "off")
-    used = np.exp(trainer.log_eta[:, : trainer.n].numpy().astype(np.float64))
+    state = trainer.state
+    used = np.exp(state.log_eta[:, : trainer.data.n].numpy().astype(np.float64))
     by_hand = _loss_by_hand(trainer, used)
     assert not np.isclose(by_hand, _loss_by_hand(trainer, _episode_means(used, episode_ids)))
-    np.testing.assert_allclose(trainer._policy_step(), by_hand, rtol=1e-5)
+    np.testing.assert_allclose(trainer.phases["policy"].step(state), by_hand, rtol=1e-5)

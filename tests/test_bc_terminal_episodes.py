@@ -15,8 +15,8 @@ import pytest
 import torch
 from test_dice_exact import _config, _tabular_files
 
+from npcskills.config.loading import config_from_dict
 from npcskills.errors import UserError
-from npcskills.train.config import config_from_dict
 from npcskills.train.data import prepare
 from npcskills.train.diagnostics import terminal_episode_rows
 from npcskills.train.trainer import SkillTrainer
@@ -52,7 +52,7 @@ def _policies(root: Path, flip: str | None, skip: bool) -> dict[str, torch.Tenso
     ))
     trainer = SkillTrainer(config, prepare(config, []))
     assert trainer.run()
-    return {k: v.clone() for k, v in trainer.policies.state_dict().items()}
+    return {k: v.clone() for k, v in trainer.state.networks.policies.state_dict().items()}
 
 
 def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:

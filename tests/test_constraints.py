@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ def _metrics(run: Path) -> list[dict[str, float]]:
 
 
 def test_reported_weights_belong_to_the_figures_beside_them(tmp_path: Path, cache: Path) -> None:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = write_config(tmp_path / "c.yaml", cache, lr_mu=1000.0, mu_init=0.0)
     summary = train(config, out=tmp_path / "run", quiet=True).summary
@@ -53,7 +54,7 @@ def test_a_skill_above_its_budget_falls_back_to_its_last_iterate_within(
 ) -> None:
     """A huge lr_mu at a tight epsilon makes the KL swing; a skill whose last iterate is
     above 1.1 epsilon trains on its last iterate within, and train.log says so."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     eps = 0.05
     config = write_config(tmp_path / "c.yaml", cache, lr_mu=1e6, epsilon=eps,
@@ -107,7 +108,7 @@ def test_oscillating_multipliers_are_reported_and_warned(
 
 
 def test_met_constraints_say_so(tmp_path: Path, cache: Path) -> None:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = write_config(tmp_path / "c.yaml", cache, epsilon=50.0)
     summary = train(config, out=tmp_path / "run", quiet=True).summary
@@ -118,7 +119,7 @@ def test_met_constraints_say_so(tmp_path: Path, cache: Path) -> None:
 
 
 def test_a_clip_bounds_the_weights_but_not_the_reported_kl(tmp_path: Path, cache: Path) -> None:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = write_config(tmp_path / "c.yaml", cache, log_ratio_clip=0.3)
     summary = train(config, out=tmp_path / "run", quiet=True).summary
@@ -132,7 +133,7 @@ def test_a_clip_bounds_the_weights_but_not_the_reported_kl(tmp_path: Path, cache
 
 
 def test_skill_accuracy_is_scored_on_held_out_episodes(tmp_path: Path, cache: Path) -> None:
-    from npcskills.train.trainer import HOLDOUT_SHARE, holdout_split
+    from npcskills.train.shaping import HOLDOUT_SHARE, holdout_split
 
     ids = np.repeat(np.arange(40), 7)
     fit, held = holdout_split(ids, HOLDOUT_SHARE, seed=0)
@@ -161,21 +162,20 @@ def test_a_skill_above_epsilon_is_named_in_one_warning_line(
 def test_pid_multiplier_terms() -> None:
     """kp = kd = 0 is the multiplier step alone; kp adds the relative excess at once; kd adds
     only rises of it."""
-    from npcskills.train.config import config_from_dict
-    from npcskills.train.trainer import MU_LIMIT, SkillTrainer
+    from npcskills.config.loading import config_from_dict
+    from npcskills.train.algorithms import ALGORITHMS
+    from npcskills.train.multipliers import MU_LIMIT, Multipliers
 
     def stepped(kp: float, kd: float, phis: list[list[float]]) -> torch.Tensor:
-        trainer = SkillTrainer.__new__(SkillTrainer)  # the multiplier step needs no data
-        trainer.config = config_from_dict(
-            {"character": "runner", "epsilon": 0.5, "lr_mu": 10.0, "mu_kp": kp, "mu_kd": kd}
-        )
-        trainer.mu = torch.zeros(2)
-        trainer.mu_integral = torch.zeros(2)
-        trainer.mu_scale = torch.ones(2)
-        trainer.last_error = None
-        for phi in phis:
-            trainer._multiplier_step(torch.tensor(phi))
-        return trainer.mu
+        config = config_from_dict({"character": "runner", "epsilon": 0.5,
+                                   "loop": {"lr_mu": 10.0},
+                                   "experimental": {"mu_kp": kp, "mu_kd": kd}})
+        rules = Multipliers.of(config, ALGORITHMS["doi"])
+        state = SimpleNamespace(mu=torch.zeros(2), mu_integral=torch.zeros(2),
+                                mu_scale=torch.ones(2), last_error=None)
+        for phi in phis:  # the step reads and moves only the multipliers of the state
+            rules.step(state, torch.tensor(phi))  # type: ignore[arg-type]
+        return state.mu
 
     phi = [[1.0, 0.25]]
     plain = dice.multiplier_step(

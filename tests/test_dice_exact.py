@@ -17,8 +17,8 @@ import torch
 from scipy.optimize import minimize
 from scipy.special import logsumexp
 
+from npcskills.config.loading import config_from_dict
 from npcskills.train import dice
-from npcskills.train.config import config_from_dict
 from npcskills.train.data import prepare
 from npcskills.train.trainer import SkillTrainer
 
@@ -215,9 +215,9 @@ def _max_relative_error(ours: np.ndarray, exact: np.ndarray, tab: dict[str, np.n
 
 def test_phase0_ratios_match_the_exact_optimum(tmp_path: Path) -> None:
     trainer, tab = _phase0(tmp_path)
-    reward = trainer.reward_expert[0].double().numpy()  # the discriminator's R_E on D_O
+    reward = trainer.state.reward_expert[0].double().numpy()  # the discriminator's R_E on D_O
     exact = _scipy_ratios(reward, tab)
-    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    ours = trainer.state.log_eta_expert[0].double().exp().numpy()
     rel = _max_relative_error(ours, exact, tab)
     assert rel < 0.05, f"max relative error {rel:.3f}"
     assert exact.std() > 0.1  # the problem is not trivial: the ratios do vary
@@ -262,17 +262,17 @@ def test_phase0_ratios_with_terminals_match_the_absorbing_optimum(tmp_path: Path
     terminal rows and the absorbing state included."""
     trainer, tab = _phase0(tmp_path, terminal_state=4)
     done = tab["terminals"]
-    assert done.sum() > 50 and trainer.absorbing > done.sum()
-    reward = trainer.reward_expert[0].double().numpy()  # [N + 1]: the absorbing row last
-    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.absorbing)
-    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    assert done.sum() > 50 and trainer.data.absorbing > done.sum()
+    reward = trainer.state.reward_expert[0].double().numpy()  # [N + 1]: the absorbing row last
+    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.data.absorbing)
+    ours = trainer.state.log_eta_expert[0].double().exp().numpy()
     rel = _max_relative_error(ours[:-1], exact, tab)
     assert rel < 0.05, f"max relative error {rel:.3f}"
     assert abs(ours[-1] - exact_absorbing) <= 0.05 * exact_absorbing + 1e-3
     assert float(ours[:-1][done].mean()) > 0.01  # terminal rows keep a determined weight
     # KL(d_O || d_E) as uniform weights score it, over the rows the data stand for: the exact
     # figure, not a plain mean over the offline rows (which went negative on the walker)
-    weight = np.append(np.ones(len(done)), trainer.absorbing)
+    weight = np.append(np.ones(len(done)), trainer.data.absorbing)
     exact_all = np.append(exact, exact_absorbing)
     kl_exact = float((weight * -np.log(exact_all)).sum() / weight.sum())
     assert kl_exact > 0.01
@@ -290,9 +290,9 @@ def test_rare_expert_looking_terminals_get_the_absorbing_optimum(tmp_path: Path)
     )
     done = tab["terminals"]
     assert 20 <= done.sum() <= 100 and len(done) > 25_000
-    reward = trainer.reward_expert[0].double().numpy()
-    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.absorbing)
-    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    reward = trainer.state.reward_expert[0].double().numpy()
+    exact, exact_absorbing = _scipy_ratios_absorbing(reward, tab, trainer.data.absorbing)
+    ours = trainer.state.log_eta_expert[0].double().exp().numpy()
     rel_terminal = float((np.abs(ours[:-1][done] - exact[done]) / exact[done]).max())
     assert rel_terminal < 0.05, f"terminal rows: max relative error {rel_terminal:.3f}"
     assert _max_relative_error(ours[:-1], exact, tab) < 0.05
@@ -317,19 +317,20 @@ def test_doi_phase1_below_unit_imitation_weight_matches_the_exact_optimum(
         skill_steps=0,
         disdain_heads=1,
     )
-    log_q = torch.cat(list(trainer.skill_log_probs()), dim=1)[0].double().numpy()  # [N, Z]
-    log_eta_e = trainer.log_eta_expert[0].double().numpy()
+    heads = list(trainer.read.skill_log_probs(trainer.state))
+    log_q = torch.cat(heads, dim=1)[0].double().numpy()  # [N, Z]
+    log_eta_e = trainer.state.log_eta_expert[0].double().numpy()
     for z in range(skills):
         r_div = (log_q[:, z] + np.log(skills)) / skills
         reward = ((1 - w) * r_div + w * log_eta_e) / w
         exact = _scipy_ratios(reward, tab)
-        ours = trainer.log_eta[z].double().exp().numpy()
+        ours = trainer.state.log_eta[z].double().exp().numpy()
         rel = _max_relative_error(ours, exact, tab)
         assert rel < 0.05, f"skill {z}: max relative error {rel:.3f}"
         # the reward is not the expert's: the optimum is far from eta_E
         assert np.abs(exact - np.exp(log_eta_e)).mean() > 0.1
     # and not one reward for both skills
-    assert dice.pairwise_l1(trainer.log_eta) > 0.1
+    assert dice.pairwise_l1(trainer.state.log_eta) > 0.1
 
 
 def test_pinned_imitation_weight_gives_every_skill_the_expert_ratios(tmp_path: Path) -> None:
@@ -346,11 +347,11 @@ def test_pinned_imitation_weight_gives_every_skill_the_expert_ratios(tmp_path: P
         lr=0.005,
         expert_value_steps=4000,
     )
-    eta_e = trainer.log_eta_expert[0].exp().numpy()
+    eta_e = trainer.state.log_eta_expert[0].exp().numpy()
     # V_z starts at the optimum (0); Adam then wanders about lr around it (L1 0.001, max 0.005)
     # where a wrong Phase-1 reward moves the ratios by 0.1 or more
     for z in range(3):
-        eta_z = trainer.log_eta[z].exp().numpy()
+        eta_z = trainer.state.log_eta[z].exp().numpy()
         np.testing.assert_allclose(eta_z, eta_e, rtol=1e-2, atol=1e-2)
         assert np.abs(eta_z - eta_e).mean() < 3e-3
 
@@ -370,13 +371,13 @@ def test_the_loop_starts_at_the_expert_ratios(tmp_path: Path) -> None:
         skill_init_steps=0,
         disdain_heads=1,
     )
-    log_eta_e = trainer.log_eta_expert[0].double()
+    log_eta_e = trainer.state.log_eta_expert[0].double()
     assert log_eta_e.exp().std() > 0.1  # eta_E is not flat, so a doubled shaping would show
     for z in range(2):
-        log_eta_z = trainer.log_eta[z].double()
+        log_eta_z = trainer.state.log_eta[z].double()
         l1 = float((log_eta_z.exp() - log_eta_e.exp()).abs().mean())
         assert l1 < 1e-4, f"skill {z}: L1 {l1:.4f} to eta_E before any value step"
-        assert trainer.history[0][f"train/kl/{z}"] == pytest.approx(0.0, abs=1e-5)
+        assert trainer.metrics[0][f"train/kl/{z}"] == pytest.approx(0.0, abs=1e-5)
 
 
 @pytest.fixture(scope="module")
@@ -409,7 +410,7 @@ def test_state_discriminator_approaches_the_log_count_ratio(
     trainer, tab, target = two_discriminators
     assert np.ptp(target) > 0.5  # the states do differ
     for m in range(2):
-        r_e = trainer.reward_expert[m].double().numpy()
+        r_e = trainer.state.reward_expert[m].double().numpy()
         per_state = np.array([r_e[tab["s"] == i].mean() for i in range(6)])
         np.testing.assert_allclose(per_state, target, atol=0.06, err_msg=f"member {m}")
 
@@ -420,8 +421,8 @@ def test_smodice_members_have_their_own_state_discriminator(
     """Independent experts (docs/method.md, smodice): each member's R_E comes from its own
     discriminator (own initialisation and minibatches), not one shared."""
     trainer, _, _ = two_discriminators
-    assert trainer.reward_expert.shape == (2, trainer.n)
-    gap = float((trainer.reward_expert[0] - trainer.reward_expert[1]).abs().max())
+    assert trainer.state.reward_expert.shape == (2, trainer.data.n)
+    gap = float((trainer.state.reward_expert[0] - trainer.state.reward_expert[1]).abs().max())
     assert gap > 1e-3, f"the members' R_E differ by at most {gap:g}"
 
 
@@ -516,8 +517,8 @@ def test_phase0_at_default_settings_recovers_the_exact_expert_ratios(
     p_o = np.bincount(tab["s"], minlength=states) / len(tab["s"])
     p_e = np.bincount(tab["expert_s"], minlength=states) / len(tab["expert_s"])
     assert p_e.min() > 0  # every state is an expert state too, so R is finite
-    exact = _scipy_ratios(np.log(p_e / p_o)[tab["s"]], tab, gamma=config.gamma)
-    ours = trainer.log_eta_expert[0].double().exp().numpy()
+    exact = _scipy_ratios(np.log(p_e / p_o)[tab["s"]], tab, gamma=config.ratios.gamma)
+    ours = trainer.state.log_eta_expert[0].double().exp().numpy()
     keep = p_o[tab["s"]] > 1e-3
     rel = float(np.abs(ours[keep] - exact[keep]).mean() / exact[keep].mean())
     uniform = float(np.abs(1 - exact[keep]).mean() / exact[keep].mean())

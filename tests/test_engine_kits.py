@@ -46,7 +46,7 @@ needs_mono = pytest.mark.skipif(
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One tiny runner run (3 skills) for the module."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("kit_run")
     return train(write_config(root / "c.yaml", root / "cache"), out=root / "run",

@@ -21,7 +21,7 @@ Run = Callable[..., tuple[int, str, str]]
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from test_training import write_config
 
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("evalrun")
     config = write_config(root / "c.yaml", root / "cache", policy_steps=200)
@@ -61,7 +61,7 @@ def test_expert_divergence_floor_is_below_a_random_policy(
     """The expert's two halves are far closer to each other than a random policy's states
     are to the expert (measured: floor 0.25 nats, random 4.9), and a random policy does not
     do the task the expert does."""
-    from npcskills.evaluate.evaluation import _expert_states, load_for_eval
+    from npcskills.evaluate.evaluation import _expert_states, load_for_eval, normalised
     from npcskills.evaluate.metrics import knn_kl
     from npcskills.rollout import run_episodes
 
@@ -74,7 +74,7 @@ def test_expert_divergence_floor_is_below_a_random_policy(
     episodes = run_episodes("runner", random_policy, 2, 0)
     states = np.concatenate([e.observations for e in episodes])
     random_divergence = knn_kl(
-        run.normalise(states, run.expert_features), _expert_states(run, run.traces)
+        normalised(run, states, run.expert_features), _expert_states(run, run.traces)
     )
     expert = evaluated["expert"]
     assert isinstance(expert, dict)
@@ -163,7 +163,7 @@ def test_eval_prints_a_table_and_compares_with_a_baseline(
     table, and the baseline's own figures, not a copy of the run's."""
     from test_training import write_config
 
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     cache = tiny_run.parent / "cache"  # the tiny run's data, cached by content
     config = write_config(tmp_path / "bc.yaml", cache, algorithm="bc", policy_steps=200)

@@ -18,12 +18,12 @@ import onnxruntime as ort
 import pytest
 import torch
 from npcskills.exporters.onnx import export
-from npcskills.exporters.run import TrainedRun
 from test_training import write_config
 
 from npcskills.data.dataset import OfflineDataset
+from npcskills.networks import TanhGaussianPolicies
+from npcskills.rundir import load_completed
 from npcskills.runtime import HISTORY_KEYS, METADATA_KEYS, SkillPolicy
-from npcskills.train.networks import TanhGaussianPolicies
 
 Run = Callable[..., tuple[int, str, str]]
 CPU = ["CPUExecutionProvider"]
@@ -32,7 +32,7 @@ CPU = ["CPUExecutionProvider"]
 @pytest.fixture(scope="session")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One tiny runner run (3 skills, hidden [32]) for the whole session."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("export_run")
     config = write_config(root / "c.yaml", root / "cache")
@@ -241,8 +241,9 @@ def test_bad_export_options_are_one_line_errors(
 def test_a_game_data_run_has_an_empty_env(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model
 
-    run = TrainedRun.from_run_dir(run_dir)
-    run = dataclasses.replace(run, saved=dataclasses.replace(run.saved, env=None), env_id=None)
+    run = load_completed(run_dir)
+    run = dataclasses.replace(run, policies=dataclasses.replace(run.policies, env=None,
+                                                                env_id=None))
     meta = build_model(run, 0, "native", 13).metadata
     assert (meta["env.name"], meta["env.id"], meta["env.version"]) == ("", "", "")
 
@@ -251,7 +252,7 @@ def test_a_game_data_run_has_an_empty_env(run_dir: Path) -> None:
 def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
     from npcskills.exporters.onnx import build_model, check_parity, parity_observations
 
-    run = TrainedRun.from_run_dir(run_dir)
+    run = load_completed(run_dir)
     built = build_model(run, None if opset >= 11 else 0, "native", opset)
     onnx.checker.check_model(onnx.load_from_string(built.data), full_check=True)
     assert check_parity(run, built, "native", parity_observations(run)) <= 1e-5
@@ -260,9 +261,9 @@ def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
 def test_bounds_other_than_unit_are_scaled_inside_the_graph(run_dir: Path) -> None:
     from npcskills.exporters.onnx import build_model, check_parity, parity_observations
 
-    run = TrainedRun.from_run_dir(run_dir)
-    run = dataclasses.replace(run, saved=dataclasses.replace(
-        run.saved, action_low=np.array([-2.0, 0.0], np.float32),
+    run = load_completed(run_dir)
+    run = dataclasses.replace(run, policies=dataclasses.replace(
+        run.policies, action_low=np.array([-2.0, 0.0], np.float32),
         action_high=np.array([3.0, 10.0], np.float32)))
     built = build_model(run, 1, "native", 13)
     weights = {t.name for t in onnx.load_from_string(built.data).graph.initializer}

@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from npcskills.cli import main
-from npcskills.train.config import BOUNDS, bounds_markdown
+from npcskills.config.bounds import BOUNDS
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fuzz_inputs import CASES, Case, make_inputs  # noqa: E402
@@ -92,14 +92,17 @@ def test_input_in_a_subprocess(case: Case, inputs: Path) -> None:
 def test_every_numeric_bound_is_enforced_at_its_edges(key: str, inputs: Path) -> None:
     """The edges of each bound in the table are accepted or refused as the words say, and
     NaN and inf are refused everywhere."""
+    from npcskills.config.loading import config_from_dict, load_config, to_dict
     from npcskills.errors import UserError
-    from npcskills.train.config import config_from_dict, load_config, to_dict
 
     base = to_dict(load_config(inputs / "cfg.yaml"))
-    if key == "policy_selection_episodes":  # rollouts need a character (its own check)
+    if key == "experimental.policy_selection_episodes":  # rollouts need a character
         base["character"] = "runner"
+    if key == "experimental.imitation_weight":  # doi's alone (bounds.validate refuses others)
+        base["algorithm"] = "doi"
+    layers = ("networks.hidden", "networks.policy_hidden")
     bound = BOUNDS[key]
-    is_int = isinstance(_get(base, key), int) or key in ("hidden", "policy_hidden")
+    is_int = isinstance(_get(base, key), int) or key in layers
     step = 1 if is_int else 1e-6
     cases: list[tuple[float, bool]] = []
     edges = ((bound.low, bound.low_open, -1), (bound.high, bound.high_open, 1))
@@ -111,7 +114,7 @@ def test_every_numeric_bound_is_enforced_at_its_edges(key: str, inputs: Path) ->
         cases += [(float("nan"), False), (float("inf"), False)]
     for value, ok in cases:
         v = int(value) if is_int else value
-        raw = _set(base, key, [v] if key in ("hidden", "policy_hidden") else v)
+        raw = _set(base, key, [v] if key in layers else v)
         if ok:
             config_from_dict(raw)
         else:
@@ -138,9 +141,10 @@ def _set(raw: dict, dotted: str, value: object) -> dict:
 
 
 def test_the_docs_hold_the_bounds_table() -> None:
-    """docs/training.md's table is the one that validation uses (regenerate it with
-    python -c "from npcskills.train.config import bounds_markdown; print(bounds_markdown())")."""
-    assert bounds_markdown() in (REPO / "docs" / "training.md").read_text()
+    """docs/config.md's tables are the ones that validation uses (generated from them)."""
+    text = (REPO / "docs" / "config.md").read_text()
+    for key, bound in BOUNDS.items():
+        assert f"| `{key}` |" in text and bound.why.replace("|", "\\|") in text, key
 
 
 def test_a_run_from_files_is_named_by_its_dataset_not_none(inputs: Path) -> None:
@@ -158,7 +162,7 @@ def test_unknown_trace_columns_warn_once_and_unused_features_are_logged(inputs: 
     warnings = [line for line in err.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "health" in warnings[0] and "left out" in warnings[0]
     log = (inputs / "run" / "train.log").read_text()
-    unused = [line for line in log.splitlines() if "not used by expert_features" in line]
+    unused = [line for line in log.splitlines() if "not used by features.expert" in line]
     assert len(unused) == 1 and "x, y, vy, goal_dy" in unused[0]
 
 

@@ -46,7 +46,7 @@ def made(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from npcskills.exporters.onnx import export
 
     from npcskills.evaluate.command import run_eval
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("fuzz")
     config = write_config(root / "c.yaml", root / "cache", policy_steps=30, outer_iterations=2)

@@ -86,8 +86,9 @@ RESUMABLE = [c for c in TINY if c.resume_at is not None]
 def test_a_recorded_checkpoint_resumes_to_the_golden_end(case: Case, tmp_path: Path) -> None:
     """The checkpoint recorded at an early boundary (by the trainer of the recording) resumes
     under today's code to exactly the uninterrupted run's end."""
-    from npcskills.train.config import load_config, to_dict
-    from npcskills.train.run import train
+    from npcskills.config.loading import load_config, to_dict
+    from npcskills.evaluate.selection import select_policies
+    from npcskills.train.lifecycle import train
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
@@ -98,7 +99,7 @@ def test_a_recorded_checkpoint_resumes_to_the_golden_end(case: Case, tmp_path: P
     # rest of the recorded config as it was written then)
     state["started"]["config"]["data"] = to_dict(load_config(run_dir / "config.yaml"))["data"]
     torch.save(state, run_dir / "checkpoint.pt")
-    train(None, resume=run_dir, quiet=True)
+    train(None, resume=run_dir, quiet=True, selector=select_policies)
     check(case, run_dir)
 
 
@@ -108,3 +109,42 @@ DEMO = next(c for c in CASES if c.slow)
 @pytest.mark.slow
 def test_the_runner_demo_reproduces_its_golden_files(tmp_path: Path) -> None:
     check(DEMO, train_case(DEMO, tmp_path))
+
+
+def test_resume_between_any_two_steps_is_exact(tmp_path: Path) -> None:
+    """A trainer stopped after any step (in every phase, mid-iteration included), its state
+    through torch.save and a weights-only load into a new trainer, ends bit for bit where
+    the uninterrupted one does."""
+    import io
+
+    from npcskills.config.loading import config_from_dict
+    from npcskills.train.data import prepare
+    from npcskills.train.trainer import SkillTrainer
+
+    case = next(c for c in CASES if c.name == "doi-walker")
+    config = config_from_dict({**config_for(case, tmp_path), "policy_selection_episodes": 0})
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+
+    def trainer() -> SkillTrainer:
+        return SkillTrainer(config, prepare(config, []))
+
+    straight = trainer()
+    assert straight.run()
+    want = straight.outcome()
+    total = straight.progress().total_steps
+    # phases: 30 discriminator, 30 expert value, 10 skill init, 3 x (20 + 10) loop, 30 policy
+    for stop_at in (7, 30, 45, 61, 75, 90, 95, 129, 131, 160, total - 1):
+        first = trainer()
+        assert not first.run(should_stop=lambda t=first, s=stop_at: t.progress().steps_done == s)
+        buffer = io.BytesIO()
+        torch.save(first.state_dict(), buffer)
+        resumed = trainer()
+        buffer.seek(0)
+        resumed.load_state_dict(torch.load(buffer, weights_only=True))
+        assert resumed.run()
+        got = resumed.outcome()
+        assert torch.equal(got.log_eta, want.log_eta), stop_at
+        assert resumed.metrics == straight.metrics, stop_at
+        for key, value in want.policies.state_dict().items():
+            assert torch.equal(value, got.policies.state_dict()[key]), (stop_at, key)

@@ -58,7 +58,8 @@ def test_files_are_a_games_data_in_the_documented_formats(quick: tuple[Path, dic
     assert set(result["algorithms"]) == {"doi"} and len(result["algorithms"]["doi"]["skills"]) == 3
     # --set reaches the trainer as `npcskills train --set` would give it
     trained = yaml.safe_load((out / "run-doi" / "config.yaml").read_text())
-    assert trained["disdain_heads"] == 2 and trained["gradient_penalty"] == 0.0
+    assert trained["loop"]["discriminator_heads"] == 2
+    assert trained["ratios"]["gradient_penalty"] == 0.0
 
 
 def test_a_bad_set_is_refused_before_any_work(capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -12,16 +13,11 @@ from typing import Any
 import pytest
 import yaml
 
+from npcskills.config.loading import config_from_dict, load_config, to_dict
+from npcskills.config.reference import field_docs, markdown
+from npcskills.config.schema import SECTIONS, TrainConfig
+from npcskills.config.starter import BOUNDS, COLLECTION_KEYS, CUSTOM, STARTER_NAMES, starter_config
 from npcskills.errors import UserError
-from npcskills.train.config import DataConfig, TrainConfig, config_from_dict, load_config, to_dict
-from npcskills.train.starter import (
-    BOUNDS,
-    COLLECTION_KEYS,
-    CUSTOM,
-    STARTER_NAMES,
-    field_docs,
-    starter_config,
-)
 
 Run = Callable[..., tuple[int, str, str]]
 REPO = Path(__file__).resolve().parent.parent
@@ -30,24 +26,30 @@ TINY_SET = [
     "skills=2",
     "data.episodes=8",
     "data.expert_episodes=2",
-    "hidden=[16]",
-    "policy_hidden=[16]",
-    "batch_size=128",
-    "discriminator_steps=10",
-    "expert_value_steps=10",
-    "skill_init_steps=5",
-    "outer_iterations=2",
-    "value_steps=5",
-    "skill_steps=5",
-    "policy_steps=10",
+    "networks.hidden=[16]",
+    "networks.policy_hidden=[16]",
+    "optimiser.batch_size=128",
+    "ratios.discriminator_steps=10",
+    "ratios.expert_value_steps=10",
+    "loop.skill_init_steps=5",
+    "loop.outer_iterations=2",
+    "loop.value_steps=5",
+    "loop.skill_steps=5",
+    "extraction.steps=10",
 ]
+
+
+def section_classes() -> dict[str, type]:
+    hints = typing.get_type_hints(TrainConfig)
+    return {name: hints[name] for name in SECTIONS}
 
 
 def dotted_fields() -> list[str]:
     names = []
+    sections = section_classes()
     for f in dataclasses.fields(TrainConfig):
-        if f.name == "data":
-            names += [f"data.{g.name}" for g in dataclasses.fields(DataConfig)]
+        if f.name in sections:
+            names += [f"{f.name}.{g.name}" for g in dataclasses.fields(sections[f.name])]
         else:
             names.append(f.name)
     return names
@@ -55,10 +57,16 @@ def dotted_fields() -> list[str]:
 
 def test_every_config_key_has_a_meaning_and_a_bound() -> None:
     assert set(BOUNDS) == set(dotted_fields())
-    for cls in (TrainConfig, DataConfig):
+    for cls in (TrainConfig, *section_classes().values()):
         docs = field_docs(cls)
         assert {f.name for f in dataclasses.fields(cls)} == set(docs), cls
         assert all(len(text) > 10 for text in docs.values())
+        assert cls.__doc__ and len(cls.__doc__) > 10  # each section says what it is
+
+
+def test_the_config_reference_is_generated_from_the_schema() -> None:
+    """docs/config.md is markdown() (regenerate: python -m npcskills.config.reference)."""
+    assert (REPO / "docs" / "config.md").read_text() == markdown()
 
 
 def _set(raw: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
@@ -115,12 +123,13 @@ def test_the_written_file_loads_to_the_starter_config(
     assert f"npcskills train {out}" in stdout
     text = out.read_text()
     raw = yaml.safe_load(text)
-    written = set(raw) | {f"data.{k}" for k in raw["data"]}
-    expected = set(dotted_fields()) - {"data"}
+    written = {f"{s}.{k}" if s in SECTIONS else s for s in raw
+               for k in (raw[s] if s in SECTIONS else [None])}
+    expected = set(dotted_fields())
     if name == CUSTOM:
         expected -= {f"data.{k}" for k in COLLECTION_KEYS}
-    assert written - {"data"} == expected  # every key a user may touch is in the file
-    for key in written - {"data"}:  # and each is commented with its bound
+    assert written == expected  # every key a user may touch is in the file
+    for key in written:  # and each is commented with its bound
         assert f"Bound: {BOUNDS[key]}" in " ".join(text.replace("# ", "").split())
     config = load_config(out)
     wanted = starter_config(name)

@@ -123,7 +123,7 @@ def test_the_folder_trains_to_the_same_summary_as_the_npz(
     runner_dataset: OfflineDataset, tmp_path: Path
 ) -> None:
     from npcskills.data.collect import dataset_to_traces
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     runner_dataset.save(tmp_path / "d.npz")
     runner_dataset.save(tmp_path / "d")

@@ -19,7 +19,7 @@ import pytest
 import torch
 import yaml
 from npcskills.exporters.onnx import export
-from test_training import TINY, write_config
+from test_training import tiny, write_config
 
 from npcskills import rundir
 from npcskills.errors import UserError
@@ -41,7 +41,7 @@ HISTORY = 3
 
 @pytest.fixture(scope="module")
 def stacked_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("stacked")
     config = write_config(root / "c.yaml", root / "cache", policy_features=FEATURES,
@@ -93,13 +93,11 @@ def test_online_history_matches_the_offline_stack_and_resets_to_zeros() -> None:
 
 # -- training -------------------------------------------------------------------------------
 def _trainer(cache: Path, **changes: Any) -> Any:
-    from npcskills.train.config import config_from_dict
+    from npcskills.config.loading import config_from_dict
     from npcskills.train.data import prepare
     from npcskills.train.trainer import SkillTrainer
 
-    raw = json.loads(json.dumps(TINY)) | changes
-    raw["data"] = raw["data"] | {"cache_dir": str(cache)}
-    config = config_from_dict(raw)
+    config = config_from_dict(tiny(cache, **changes))
     data = prepare(config, [])
     return SkillTrainer(config, data), data
 
@@ -110,16 +108,17 @@ def test_training_gathers_the_stacked_rows_the_asset_will_see(tmp_path: Path) ->
     trainer, data = _trainer(tmp_path, policy_features=FEATURES, history=HISTORY)
     ds = data.dataset
     rows = torch.tensor([[0, 1, 2, int(ds.episode_starts[1]), ds.size - 1]])  # [1, 5]
-    got = trainer.policy_inputs(rows)  # [1, 5, 12]
+    got = trainer.data.policy.of(rows)  # [1, 5, 12]
     raw = stack_offline(ds.observations, np.array(COLUMNS), rows[0].numpy(),
                         episode_steps(ds.episode_ids), HISTORY)
     mean = np.tile(data.obs_mean[COLUMNS], HISTORY)
     std = np.tile(data.obs_std[COLUMNS], HISTORY)
-    assert got.shape == (1, 5, 12) and trainer.policies.body.net[0].weight.shape[1] == 12
+    assert got.shape == (1, 5, 12)
+    assert trainer.state.networks.policies.body.net[0].weight.shape[1] == 12
     np.testing.assert_allclose(got[0].numpy(), (raw - mean) / std, rtol=0, atol=1e-6)
     assert np.all(raw[0, :8] == 0) and np.all(raw[3, :8] == 0)  # the first rows' zeros
     one, _ = _trainer(tmp_path, policy_features=FEATURES, history=1)  # the one-frame path
-    np.testing.assert_array_equal(one.policy_inputs(rows)[0].numpy(), got[0, :, 8:].numpy())
+    np.testing.assert_array_equal(one.data.policy.of(rows)[0].numpy(), got[0, :, 8:].numpy())
 
 
 def test_resume_mid_policy_phase_reproduces_the_weights(tmp_path: Path) -> None:
@@ -128,32 +127,32 @@ def test_resume_mid_policy_phase_reproduces_the_weights(tmp_path: Path) -> None:
     straight, _ = _trainer(tmp_path, policy_features=FEATURES, history=HISTORY)
     straight.run()
     first, _ = _trainer(tmp_path, policy_features=FEATURES, history=HISTORY)
-    first.run(should_stop=lambda: first.phase == "policy" and first.step == 12)
-    assert first.phase == "policy" and first.step == 12
+    first.run(should_stop=lambda: first.progress().phase == "policy"
+              and first.progress().step == 12)
+    assert first.progress().phase == "policy" and first.progress().step == 12
     resumed, _ = _trainer(tmp_path, policy_features=FEATURES, history=HISTORY)
     resumed.load_state_dict(first.state_dict())
     resumed.run()
-    for key, value in straight.policies.state_dict().items():
-        assert torch.equal(value, resumed.policies.state_dict()[key]), key
+    after = resumed.outcome().policies.state_dict()
+    for key, value in straight.outcome().policies.state_dict().items():
+        assert torch.equal(value, after[key]), key
 
 
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        ({"policy_features": []}, "'policy_features' must not be empty"),
-        ({"policy_features": ["vx", "y", "vx"]}, "'policy_features' names 'vx' more than once"),
-        ({"policy_features": ["vx", "speed"]}, "'policy_features': 'speed' is not a feature"),
-        ({"history": 0}, "'history' must be in [1, 16]"),
-        ({"history": 17}, "'history' must be in [1, 16]"),
-        ({"history": "3"}, "'history' must be int"),
+        ({"policy_features": []}, "'features.policy' must not be empty"),
+        ({"policy_features": ["vx", "y", "vx"]}, "'features.policy' names 'vx' more than once"),
+        ({"policy_features": ["vx", "speed"]}, "'features.policy': 'speed' is not a feature"),
+        ({"history": 0}, "'features.history' must be in [1, 16]"),
+        ({"history": 17}, "'features.history' must be in [1, 16]"),
+        ({"history": "3"}, "'features.history' must be int"),
     ],
 )
 def test_bad_policy_inputs_are_one_line_exit_2(
     run_cli: Run, tmp_path: Path, change: dict[str, Any], expected: str
 ) -> None:
-    raw = json.loads(json.dumps(TINY)) | change
-    raw["data"] = raw["data"] | {"cache_dir": str(tmp_path / "cache")}
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(tiny(tmp_path / "cache", **change)))
     code, _, err = run_cli("train", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "r"),
                            "--quiet")
     lines = err.strip().splitlines()
@@ -177,12 +176,12 @@ def test_the_asset_reads_the_policy_features_in_order(stacked_export: Path) -> N
 def test_export_parity_with_history_3(stacked_run: Path, stacked_export: Path) -> None:
     """The saved parity sample is of stacked inputs, episode starts among them; the asset
     and the evaluation's torch policy agree on it."""
-    from npcskills.evaluate.evaluation import load_for_eval
+    from npcskills.evaluate.evaluation import load_for_eval, skill_policy
 
     saved = rundir.load_completed(stacked_run).policies
     sample = saved.parity_observations  # (R, 12)
     assert sample.shape[1] == 12 and (sample[:, :8] == 0).all(axis=1).any()
-    torch_skill = load_for_eval(stacked_run).policy(1)
+    torch_skill = skill_policy(load_for_eval(stacked_run), 1)
     got = SkillPolicy.load(stacked_export / "skill_1.onnx")(sample)
     assert np.abs(got - torch_skill.act(sample)).max() <= 1e-5
 
@@ -279,11 +278,11 @@ def test_rollouts_feed_only_the_policy_features(
     """A left-out feature (x) shifted by 3 m in every observation changes no action; a read
     one (vx) shifted as much does (so the check can fail)."""
     from npcskills import envs
-    from npcskills.evaluate.evaluation import load_for_eval
+    from npcskills.evaluate.evaluation import load_for_eval, skill_policy
     from npcskills.rollout import run_episodes
 
     if source == "torch":
-        policy: Any = load_for_eval(stacked_run).policy(0)
+        policy: Any = skill_policy(load_for_eval(stacked_run), 0)
     else:
         policy = SkillSet.load(stacked_export)[0]
     plain = run_episodes("runner", policy, 2, seed=5)
@@ -300,11 +299,11 @@ def test_rollouts_feed_only_the_policy_features(
 def test_the_rollout_loop_stacks_what_the_env_returned(stacked_run: Path) -> None:
     """What the policy is fed at each step, recorded: the episode's own observations' policy
     columns, stacked by hand (zeros first), and only the episodes still running."""
-    from npcskills.evaluate.evaluation import load_for_eval
+    from npcskills.evaluate.evaluation import load_for_eval, skill_policy
     from npcskills.rollout import run_episodes
     from npcskills.runtime import SkillController
 
-    skill = load_for_eval(stacked_run).policy(0)
+    skill = skill_policy(load_for_eval(stacked_run), 0)
     fed: list[np.ndarray] = []
 
     class Recording:

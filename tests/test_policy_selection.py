@@ -1,4 +1,4 @@
-"""Policy selection by rollouts (npcskills/train/selection.py): the rule, the composition of
+"""Policy selection by rollouts (npcskills/evaluate/selection.py): the rule, the composition of
 the chosen snapshots, the seed stream, and a tiny run end to end."""
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from test_training import Run, write_config
 
 from npcskills import rundir
 from npcskills.data.collect import episode_seeds
-from npcskills.train.selection import SELECTION_STREAM, Candidate, compose, pick, snapshot_steps
+from npcskills.evaluate.selection import SELECTION_STREAM, Candidate, compose, pick
+from npcskills.train.extraction import snapshot_steps
 
 
 @pytest.fixture(scope="module")
@@ -58,11 +59,12 @@ def test_the_selection_stream_never_meets_an_evaluation_seed() -> None:
 def test_a_run_keeps_per_skill_the_snapshot_its_rollouts_chose(
     tmp_path: Path, cache: Path
 ) -> None:
-    from npcskills.train.run import train
+    from npcskills.evaluate.selection import select_policies
+    from npcskills.train.lifecycle import train
 
     config = write_config(tmp_path / "c.yaml", cache, policy_steps=40,
                           policy_selection_episodes=2)
-    summary = train(config, out=tmp_path / "run", quiet=True).summary
+    summary = train(config, out=tmp_path / "run", quiet=True, selector=select_policies).summary
     record = summary["policy_selection"]
     assert record["snapshots"] == [20, 27, 33, 40] and record["episodes"] == 2
     assert len(record["candidates"]) == 3 and all(len(r) == 4 for r in record["candidates"])
@@ -81,7 +83,8 @@ def test_a_run_keeps_per_skill_the_snapshot_its_rollouts_chose(
     plain = rundir.load_completed(tmp_path / "off").policies.state_dict
     assert all(torch.equal(plain[k], snaps[40][k]) for k in plain)
     # the record is plain JSON, and a second run with the same seed chooses the same
-    again = train(config, out=tmp_path / "again", quiet=True).summary["policy_selection"]
+    again = train(config, out=tmp_path / "again", quiet=True,
+                  selector=select_policies).summary["policy_selection"]
     assert json.loads(json.dumps(record)) == again
     # the report says which steps were chosen
     from npcskills.evaluate.command import run_eval
@@ -104,5 +107,5 @@ def test_selection_without_a_character_is_refused(run_cli: Run, tmp_path: Path) 
     )
     code, out, err = run_cli("train", str(config), "--out", str(tmp_path / "run"))
     assert code == 2
-    assert "'policy_selection_episodes' needs a character" in err
+    assert "'experimental.policy_selection_episodes' needs a character" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1

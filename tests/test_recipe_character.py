@@ -87,7 +87,7 @@ def test_recipe_add_a_character(slider: None, tmp_path: Path, run_cli: Any) -> N
 
     from npcskills.rollout import run_episodes
     from npcskills.runtime import SkillSet
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = write_config(
         tmp_path / "c.yaml", tmp_path / "cache", character="slider",

@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("rundir")
     config = write_config(root / "c.yaml", root / "cache", policy_steps=60)
@@ -159,7 +159,7 @@ def test_saved_policies_check_themselves(run_dir: Path) -> None:
 
 
 def test_the_network_describes_its_own_layers() -> None:
-    from npcskills.train.networks import TanhGaussianPolicies
+    from npcskills.networks import TanhGaussianPolicies
 
     net = TanhGaussianPolicies(3, 5, 2, [8, 4])
     layers = net.mean_layers()
@@ -214,7 +214,7 @@ def test_recipe_add_an_algorithm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     functions in trainer.py only if it needs new ones): a record that reuses the phases
     trains, reports its fixed weight and schedules exactly its steps."""
     from npcskills.train import algorithms
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     record = algorithms.Algorithm(
         name="halfway",
@@ -235,25 +235,29 @@ def test_recipe_add_an_algorithm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 
 def test_total_steps_and_steps_done_walk_the_same_phases(tmp_path: Path) -> None:
-    from npcskills.train.config import config_from_dict
+    from golden.make import FIXTURES
+
+    from npcskills.config.loading import config_from_dict
+    from npcskills.train.data import prepare
     from npcskills.train.trainer import SkillTrainer
 
+    data = {"dataset": str(FIXTURES / "golden-runner.npz"),
+            "traces": str(FIXTURES / "golden-runner-traces.npz")}
     seen = {}
     for name in ("doi", "smodice", "bc"):
-        config = config_from_dict({"algorithm": name, "character": "runner", "outer_iterations": 2,
-                                   "value_steps": 3, "skill_steps": 2})
-        trainer = SkillTrainer.__new__(SkillTrainer)  # the schedule needs no data
-        trainer.config = config
-        from npcskills.train.algorithms import ALGORITHMS
-
-        trainer.algorithm = ALGORITHMS[name]
-        trainer.phase, trainer.step, trainer.iteration = "policy", 0, 0
-        seen[name] = (trainer.total_steps(), trainer.steps_done())
+        config = config_from_dict({"algorithm": name, "character": "runner", "data": data,
+                                   "loop": {"outer_iterations": 2, "value_steps": 3,
+                                            "skill_steps": 2}})
+        trainer = SkillTrainer(config, prepare(config, []))
+        # stopped at the policy phase's start: every earlier phase is done
+        trainer.run(should_stop=lambda t=trainer: t.progress().phase == "policy")
+        where = trainer.progress()
+        seen[name] = (where.total_steps, where.steps_done)
     c = config_from_dict({"character": "runner"})
-    phase0 = c.discriminator_steps + c.expert_value_steps
-    assert seen["bc"] == seen["smodice"] == (phase0 + c.policy_steps, phase0)
-    loop = c.skill_init_steps + 2 * (3 + 2)
-    assert seen["doi"] == (phase0 + loop + c.policy_steps, phase0 + loop)
+    phase0 = c.ratios.discriminator_steps + c.ratios.expert_value_steps
+    assert seen["bc"] == seen["smodice"] == (phase0 + c.extraction.steps, phase0)
+    loop = c.loop.skill_init_steps + 2 * (3 + 2)
+    assert seen["doi"] == (phase0 + loop + c.extraction.steps, phase0 + loop)
 
 
 def test_errors_carry_their_exit_codes() -> None:

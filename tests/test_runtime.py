@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="session")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny runner run (3 skills) exported with its bundle, once per session."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("runtime_run")
     config = write_config(root / "c.yaml", root / "cache")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -17,8 +18,9 @@ import pytest
 import torch
 import yaml
 
-from npcskills.train.config import TrainConfig, config_from_dict, dump_yaml, load_config, to_dict
-from npcskills.train.run import COVERAGE_ACCURACY
+from npcskills.config.loading import TrainConfig, config_from_dict, dump_yaml, load_config, to_dict
+from npcskills.config.schema import FLAT_KEYS
+from npcskills.train.summary import COVERAGE_ACCURACY
 
 Run = Callable[..., tuple[int, str, str]]
 
@@ -29,19 +31,14 @@ TINY: dict[str, Any] = {
     "seed": 0,
     "character": "runner",
     "data": {"episodes": 12, "expert_episodes": 3, "seed": 0, "expert_seed": 1},
-    "expert_features": ["vx", "goal_dx"],
-    "diversity_features": ["y"],
-    "hidden": [32],
-    "batch_size": 256,
-    "discriminator_steps": 30,
-    "expert_value_steps": 30,
-    "skill_init_steps": 10,
-    "outer_iterations": 3,
-    "value_steps": 20,
-    "skill_steps": 10,
-    "policy_steps": 30,
-    "disdain_heads": 2,
-    "disdain_beta": 0.1,
+    "features": {"expert": ["vx", "goal_dx"], "diversity": ["y"]},
+    "networks": {"hidden": [32], "policy_hidden": None},
+    "ratios": {"discriminator_steps": 30, "expert_value_steps": 30},
+    "loop": {"skill_init_steps": 10, "outer_iterations": 3, "value_steps": 20,
+             "skill_steps": 10, "discriminator_heads": 2},
+    "extraction": {"steps": 30},
+    "optimiser": {"batch_size": 256},
+    "experimental": {"disdain_beta": 0.1},
 }
 SUMMARY_KEYS = {
     "status",
@@ -64,12 +61,23 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("cache")
 
 
-def write_config(path: Path, cache: Path, **changes: Any) -> Path:
+def tiny(cache: Path, **changes: Any) -> dict[str, Any]:
+    """TINY with ``changes``: a top-level key or section replaced, or a key of the flat form
+    (``policy_steps=40``) set in its section."""
     raw = json.loads(json.dumps(TINY))
     raw["data"]["cache_dir"] = str(cache)
     for key, value in changes.items():
-        raw[key] = value
-    path.write_text(yaml.safe_dump(raw))
+        if key in FLAT_KEYS:
+            dotted, convert = FLAT_KEYS[key]
+            section, name = dotted.split(".")
+            raw.setdefault(section, {})[name] = convert(value) if convert else value
+        else:
+            raw[key] = value
+    return raw
+
+
+def write_config(path: Path, cache: Path, **changes: Any) -> Path:
+    path.write_text(yaml.safe_dump(tiny(cache, **changes)))
     return path
 
 
@@ -104,7 +112,7 @@ def test_train_writes_a_complete_run_directory(run_cli: Run, tmp_path: Path, cac
 
 
 def test_same_seed_same_figures_other_seed_other_figures(tmp_path: Path, cache: Path) -> None:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     config = write_config(tmp_path / "c.yaml", cache)
     a = train(config, out=tmp_path / "a", quiet=True).summary
@@ -119,7 +127,7 @@ def test_baselines(tmp_path: Path, cache: Path) -> None:
     (computed here from the file) and its KL is KL(d_O || d_E) (docs/method.md). smodice
     reweighs the same data towards the expert, with independent members that disagree."""
     from npcskills.data.dataset import OfflineDataset
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     runs = {}
     for algorithm in ("bc", "smodice"):
@@ -140,7 +148,7 @@ def test_baselines(tmp_path: Path, cache: Path) -> None:
 
 def test_game_files_without_a_character(tmp_path: Path, cache: Path, runner_dataset: Any) -> None:
     from npcskills.data.collect import dataset_to_traces
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     meta = runner_dataset.metadata
     game = type(meta)(**{**meta.__dict__, "env": None, "behaviour": "players"})
@@ -170,14 +178,16 @@ def test_game_files_without_a_character(tmp_path: Path, cache: Path, runner_data
         ({"skills": 0}, "'skills' must be in [1, 64]"),
         ({"epsilon": -1}, "'epsilon' must be in [0, 100]"),
         ({"algorithm": "gail"}, "'algorithm' must be one of doi, smodice, bc"),
-        ({"hidden": [64, "wide"]}, "'hidden[1]' must be int"),
+        ({"networks": {"hidden": [64, "wide"]}}, "'networks.hidden[1]' must be int"),
         ({"character": "dragon"}, "'character' must be one of"),
         ({"data": {"dataset": "missing.npz"}}, "missing.npz: no such file"),
         (
-            {"expert_features": ["vx", "speed"]},
-            "'expert_features': 'speed' is not in the expert traces",
+            {"features": {"expert": ["vx", "speed"]}},
+            "'features.expert': 'speed' is not in the expert traces",
         ),
-        ({"diversity_features": ["altitude"]}, "'diversity_features': 'altitude' is not a feature"),
+        ({"features": {"diversity": ["altitude"]}},
+         "'features.diversity': 'altitude' is not a feature"),
+        ({"policy_steps": 5, "extraction": {"steps": 5}}, "are the same key"),
     ],
 )
 def test_config_mistakes_exit_2_naming_the_key(
@@ -185,13 +195,57 @@ def test_config_mistakes_exit_2_naming_the_key(
 ) -> None:
     raw = json.loads(json.dumps(TINY)) | {"data": TINY["data"] | {"cache_dir": str(cache)}}
     for key, value in change.items():
-        raw[key] = raw[key] | value if isinstance(value, dict) else value
+        raw[key] = raw[key] | value if isinstance(value, dict) and key in raw else value
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
     code, _, err = run_cli(
         "train", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "r"), "--quiet"
     )
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and expected in lines[0], err
+
+
+def test_a_flat_config_reads_in_sections_with_one_note(tmp_path: Path) -> None:
+    """Configs from before the sections (and every run directory that holds one) load: each
+    flat key in its place, the two switches as their choices, and one note saying so."""
+    from golden.make import EVERY_KEY
+
+    assert set(EVERY_KEY) - {"algorithm", "skills", "epsilon", "seed", "character"} == set(
+        FLAT_KEYS)
+    flat = {"character": "runner", "hidden": [8], "policy_steps": 7, "disdain_heads": 2,
+            "policy_episode_weights": True, "policy_skip_terminal_episodes": False}
+    (tmp_path / "flat.yaml").write_text(yaml.safe_dump(flat))
+    notes: list[str] = []
+    config = load_config(tmp_path / "flat.yaml", ["lr=0.001"], notes)
+    assert config.networks.hidden == [8] and config.extraction.steps == 7
+    assert config.loop.discriminator_heads == 2 and config.optimiser.lr == 0.001
+    assert (config.extraction.weights, config.extraction.leave_out) == ("episode", "none")
+    (note,) = notes
+    assert "flat.yaml: read 6 key(s) of the flat form in their sections" in note
+    assert "hidden -> networks.hidden" in note
+    assert load_config(Path("demos/runner.yaml"), (), notes) and len(notes) == 1  # none there
+
+
+def test_keys_another_key_makes_meaningless_are_refused_or_warned(tmp_path: Path) -> None:
+    from npcskills.errors import UserError
+
+    def load(raw: dict[str, Any]) -> list[str]:
+        (tmp_path / "c.yaml").write_text(yaml.safe_dump({"character": "runner", **raw}))
+        warnings: list[str] = []
+        load_config(tmp_path / "c.yaml", (), None, warnings)
+        return warnings
+
+    for raw, refusal in [
+        ({"algorithm": "bc", "experimental": {"imitation_weight": 0.5}}, "bc fixes its own at 0"),
+        ({"loop": {"discriminator_heads": 1}, "experimental": {"disdain_beta": 0.1}},
+         "needs 'loop.discriminator_heads' of 2 or more"),
+    ]:
+        with pytest.raises(UserError, match=re.escape(refusal)):
+            load(raw)
+    (line,) = load({"algorithm": "smodice", "loop": {"outer_iterations": 3}})
+    assert "smodice has no DOI loop: loop.outer_iterations is unused" in line
+    (line,) = load({"experimental": {"imitation_weight": 0.3, "mu_kp": 1.0}})
+    assert "pins the multipliers: experimental.mu_kp is unused" in line
+    assert load({"algorithm": "smodice"}) == [] and load({}) == []
 
 
 def test_bad_yaml_missing_file_and_bad_set(run_cli: Run, tmp_path: Path) -> None:
@@ -201,7 +255,7 @@ def test_bad_yaml_missing_file_and_bad_set(run_cli: Run, tmp_path: Path) -> None
         ([str(bad)], "bad.yaml: line"),
         ([str(tmp_path / "nope.yaml")], "no such config file"),
         (["demos/runner.yaml", "--set", "skills"], "--set expects key=value"),
-        (["demos/runner.yaml", "--set", "lr=fast"], "'lr' must be float"),
+        (["demos/runner.yaml", "--set", "optimiser.lr=fast"], "'optimiser.lr' must be float"),
     ]:
         code, _, err = run_cli("train", *args, "--quiet")
         assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
@@ -209,9 +263,10 @@ def test_bad_yaml_missing_file_and_bad_set(run_cli: Run, tmp_path: Path) -> None
 
 def test_set_overrides_nested_keys_and_config_round_trips(tmp_path: Path) -> None:
     config = load_config(
-        Path("demos/runner.yaml"), ["data.episodes=7", "hidden=[8, 8]", "epsilon=2"]
+        Path("demos/runner.yaml"), ["data.episodes=7", "networks.hidden=[8, 8]", "epsilon=2"]
     )
-    assert config.data.episodes == 7 and config.hidden == [8, 8] and config.epsilon == 2.0
+    assert config.data.episodes == 7 and config.networks.hidden == [8, 8]
+    assert config.epsilon == 2.0
     again = yaml.safe_load(dump_yaml(config))
     assert config_from_dict(again) == config
     assert isinstance(TrainConfig().epsilon, float)
@@ -245,9 +300,9 @@ def test_exploding_loss_stops_with_a_clear_message(
 ) -> None:
     # lr=1e12 exploded the loss, but 'lr' is now bounded by 1 (where nothing diverged on
     # this data): an exploding step stands in for it
-    from npcskills.train.trainer import SkillTrainer
+    from npcskills.train.phase0 import DiscriminatorPhase
 
-    monkeypatch.setattr(SkillTrainer, "_discriminator_step", lambda self: 3e9)
+    monkeypatch.setattr(DiscriminatorPhase, "step", lambda self, state: 3e9)
     config = write_config(tmp_path / "c.yaml", cache)
     code, _, err = run_cli("train", str(config), "--out", str(tmp_path / "run"), "--quiet")
     assert code == 1 and "training diverged" in err and "loss" in err
@@ -332,14 +387,14 @@ def test_policies_follow_their_weighted_data(tmp_path: Path) -> None:
     raw = _config(dataset, traces, skills=2, discriminator_steps=0, expert_value_steps=0)
     config = config_from_dict(raw | {"policy_steps": 400})
     trainer = SkillTrainer(config, prepare(config, []))
-    assert not trainer.run(should_stop=lambda: trainer.phase == "policy")
-    plus = trainer.unit_actions.tensor()[:, 0] > 0  # [N]
+    assert not trainer.run(should_stop=lambda: trainer.progress().phase == "policy")
+    plus = trainer.data.unit_actions.tensor()[:, 0] > 0  # [N]
     weights = torch.stack([0.1 + 1.8 * plus.float(), 1.9 - 1.8 * plus.float()])  # mean 1
-    trainer.log_eta = weights.log()
+    trainer.state.log_eta = weights.log()
     assert trainer.run()
     with torch.no_grad():
-        obs = trainer.obs.tensor()  # [N, D]
-        actions = trainer.policies.deterministic(obs)[..., 0].numpy()  # [2, N], unit
+        obs = trainer.data.obs.tensor()  # [N, D]
+        actions = trainer.state.networks.policies.deterministic(obs)[..., 0].numpy()  # [2, N]
     expected = np.tanh((0.95 - 0.05) * np.arctanh(0.5))  # tanh of the weighted atanh mean
     np.testing.assert_allclose(actions[0], expected, atol=0.05)
     np.testing.assert_allclose(actions[1], -expected, atol=0.05)
@@ -351,7 +406,7 @@ def test_training_does_not_read_the_behaviour_labels(
     """The per-episode behaviour labels are for analysis only (npcskills/data/dataset.py): a
     copy of the dataset without them trains to the same summary, except for paths, run id,
     wall time and the dataset file's hash."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     meta = runner_dataset.metadata
     labels = meta.extra["episode_behaviours"]
@@ -386,7 +441,7 @@ def test_runner_demo_keeps_its_kl_budget_and_diversifies_with_epsilon(tmp_path: 
     failed at epsilon 2 (KL 2.3-3.2 with these settings): the first step dropped the weights
     to 0.009 and sigma'(mu) then barely moved them. It passes since (measured 2026-12-15,
     15 minutes on 2 loaded cores)."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     summaries = {}
     for epsilon in (0.25, 2.0):

@@ -57,7 +57,7 @@ def _serve_module() -> Any:
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
     root = tmp_path_factory.mktemp("web_run")
     config = write_config(root / "c.yaml", root / "cache")

@@ -12,9 +12,10 @@ from npcskills.evaluate import pictures
 from npcskills.evaluate.evaluation import (
     BLOCKER_POSITIONS,
     BLOCKER_RADII,
-    LoadedRun,
+    CompletedRun,
     evaluate,
     load_for_eval,
+    skill_policy,
 )
 from npcskills.fileio import atomic_write_bytes, atomic_write_text, replaced_folder
 from npcskills.rollout import Episode, run_episodes
@@ -45,29 +46,29 @@ def run_eval(
     return result, table(result)
 
 
-def _mismatch(run: LoadedRun, other: LoadedRun) -> Exception:
+def _mismatch(run: CompletedRun, other: CompletedRun) -> Exception:
     from npcskills.errors import UserError
 
     return UserError(
-        f"--baseline {other.run_dir} is a {other.character} run, "
-        f"{run.run_dir} a {run.character} run"
+        f"--baseline {other.path} is a {other.character} run, "
+        f"{run.path} a {run.character} run"
     )
 
 
 def draw(
-    run: LoadedRun, rollouts: list[list[Episode]], out: Path, seed: int, blocked: bool
+    run: CompletedRun, rollouts: list[list[Episode]], out: Path, seed: int, blocked: bool
 ) -> list[str]:
     """Every picture of the evaluation; returns the file names written under ``out``."""
     from npcskills.envs import character_class
 
-    cls = character_class(run.character)
+    cls = character_class(run.simulator)
     written: list[str] = []
     every = max(1, round(1.0 / (cls.control_dt * pictures.GIF_FPS)))
     clips = []
     for z in range(run.skills):
         (episode,) = run_episodes(
-            run.character,
-            run.policy(z),
+            run.simulator,
+            skill_policy(run, z),
             1,
             seed,
             render=True,
@@ -84,7 +85,7 @@ def draw(
     atomic_write_bytes(out / "skills.gif",
                        pictures.gif_bytes(pictures.side_by_side(clips, labels), keep_size=True))
     written.append("skills.gif")
-    names = run.observation_names
+    names = run.policies.observation_names
     if run.character == "runner":
         traces = run.traces
         if {"x", "y"} <= set(traces.feature_names):
@@ -105,7 +106,7 @@ def draw(
             blocked_paths = [
                 [
                     e.observations[:, [ix, iy]]
-                    for e in run_episodes(run.character, run.policy(z), 3, seed, kwargs)
+                    for e in run_episodes(run.simulator, skill_policy(run, z), 3, seed, kwargs)
                 ]
                 for z in range(run.skills)
             ]
@@ -127,10 +128,10 @@ def draw(
         pictures.style_time_series(series, features, cls.control_dt, out / "style_series.png")
         written.append("style_series.png")
     if pictures.training_curves(
-        run.run.metrics(), run.summary["epsilon"], out / "training_curves.png"
+        run.metrics(), run.summary["epsilon"], out / "training_curves.png"
     ):
         written.append("training_curves.png")
-    pictures.ratio_split(run.run.ratios().log_eta, out / "ratio_split.png")
+    pictures.ratio_split(run.ratios().log_eta, out / "ratio_split.png")
     written.append("ratio_split.png")
     return written
 

@@ -35,54 +35,14 @@ from npcskills.evaluate.metrics import (
 from npcskills.fileio import finite_for_json
 from npcskills.rollout import Episode, feature_means, run_episodes
 from npcskills.rundir import CompletedRun, load_completed
+
+__all__ = ["CompletedRun", "TorchSkill", "evaluate", "load_for_eval", "normalised",
+           "skill_policy"]
 from npcskills.runtime import SkillController
 
 BLOCKER_POSITIONS = (0.35, 0.5, 0.65)
 BLOCKER_RADII = (0.6, 0.8, 1.0)
 BLOCKED_EPISODES = 3
-
-
-@dataclass
-class LoadedRun:
-    """A completed run (read through :mod:`npcskills.rundir`) with its policies ready to act."""
-
-    run: CompletedRun
-    character: str
-    observation_names: tuple[str, ...]
-    expert_features: tuple[str, ...]
-    diversity_features: tuple[str, ...]
-    obs_mean: NDArray[np.float32]
-    obs_std: NDArray[np.float32]
-    traces: Any  # ExpertTraces, read once
-    _network: Any = None
-
-    @property
-    def run_dir(self) -> Path:
-        return self.run.path
-
-    @property
-    def summary(self) -> dict[str, Any]:
-        return self.run.summary
-
-    @property
-    def config(self) -> Any:  # TrainConfig
-        return self.run.config
-
-    @property
-    def skills(self) -> int:
-        return self.run.policies.skills
-
-    def policy(self, z: int) -> TorchSkill:
-        """Skill z's deterministic action (tanh of the mean, scaled to the bounds) on its
-        policy inputs; a rollout asks it for a controller (its features and history)."""
-        if self._network is None:
-            self._network = self.run.policies.network()
-        return TorchSkill(self.run.policies, self._network, z)
-
-    def normalise(self, states: NDArray[np.float32], names: tuple[str, ...]) -> NDArray[np.float64]:
-        cols = [self.observation_names.index(n) for n in names]
-        out = (states[:, cols] - self.obs_mean[cols]) / self.obs_std[cols]
-        return out.astype(np.float64)
 
 
 @dataclass
@@ -113,46 +73,45 @@ class TorchSkill:
                                observation_names, where=f"skill {self.skill}")
 
 
-def load_for_eval(run_dir: Path) -> LoadedRun:
-    """A completed run that has a simulator, or a one-line UserError saying what is missing."""
-    from npcskills.data.traces import ExpertTraces
-
+def load_for_eval(run_dir: Path) -> CompletedRun:
+    """A completed run that has a simulator, or a one-line UserError saying what is missing;
+    its traces, ratios and metrics are read now, so a missing or damaged file fails before
+    any rollout."""
     run = load_completed(run_dir)
+    run.simulator, run.traces, run.ratios(), run.metrics()
+    return run
+
+
+def skill_policy(run: CompletedRun, z: int) -> TorchSkill:
+    """Skill z's deterministic action (tanh of the mean, scaled to the bounds) on its
+    policy inputs; a rollout asks it for a controller (its features and history)."""
+    return TorchSkill(run.policies, run.network, z)
+
+
+def normalised(run: CompletedRun, states: NDArray[np.float32],
+               names: Sequence[str]) -> NDArray[np.float64]:
+    """``names``' columns of observations ``states``, in the offline data's std units."""
     saved = run.policies
-    if saved.env is None:
-        raise UserError(
-            f"{run_dir}: trained on a game's own data (no character), so there is no "
-            "simulator to evaluate it in"
-        )
-    traces = ExpertTraces.load(run.traces_path)
-    run.ratios(), run.metrics()  # read now: a missing or damaged file fails before rollouts
-    names = saved.observation_names
-    return LoadedRun(
-        run=run,
-        character=saved.env,
-        observation_names=names,
-        expert_features=tuple(run.config.expert_features or traces.feature_names),
-        diversity_features=tuple(run.config.diversity_features or names),
-        obs_mean=np.array(saved.obs_mean),
-        obs_std=np.array(saved.obs_std),
-        traces=traces,
-    )
+    cols = [saved.observation_names.index(n) for n in names]
+    out = (states[:, cols] - saved.obs_mean[cols]) / saved.obs_std[cols]
+    return out.astype(np.float64)
 
 
 def _states(episodes: list[Episode]) -> NDArray[np.float32]:
     return np.concatenate([e.observations for e in episodes])
 
 
-def expert_figures(run: LoadedRun) -> dict[str, Any]:
+def expert_figures(run: CompletedRun) -> dict[str, Any]:
     """The expert traces' task metric and their divergence floor (half against half)."""
     from npcskills.envs import character_class
 
     traces = run.traces
-    cls = character_class(run.character)
+    cls = character_class(run.simulator)
     ids = np.unique(traces.episode_ids)
     features = list(run.expert_features)
-    cols = [run.observation_names.index(n) for n in features]
-    x = (traces.columns(features) - run.obs_mean[cols]) / run.obs_std[cols]
+    saved = run.policies
+    cols = [saved.observation_names.index(n) for n in features]
+    x = (traces.columns(features) - saved.obs_mean[cols]) / saved.obs_std[cols]
     first = np.isin(traces.episode_ids, ids[: len(ids) // 2])
     floor = knn_kl(x[first], x[~first]) if 1 < len(ids) and first.sum() > 1 else None
     return {
@@ -163,14 +122,14 @@ def expert_figures(run: LoadedRun) -> dict[str, Any]:
 
 
 def skill_figures(
-    run: LoadedRun, episodes: int, seed: int
+    run: CompletedRun, episodes: int, seed: int
 ) -> tuple[list[dict[str, Any]], dict[str, Any], list[list[Episode]]]:
     """Per-skill figures, the successor-feature distances, and the rollouts themselves."""
     expert_x = _expert_states(run, run.traces)
-    gamma = float(run.config.gamma)
+    gamma = float(run.config.ratios.gamma)
     rollouts, rows, psi = [], [], []
     for z in range(run.skills):
-        eps = run_episodes(run.character, run.policy(z), episodes, seed)
+        eps = run_episodes(run.simulator, skill_policy(run, z), episodes, seed)
         rollouts.append(eps)
         states = _states(eps)
         metric = [e.task_metric for e in eps]
@@ -182,39 +141,43 @@ def skill_figures(
                 "task_metric_std": float(np.std(metric)),
                 "falls": int(sum(e.fell for e in eps)),
                 "imitation_divergence": knn_kl(
-                    run.normalise(states, run.expert_features), expert_x
+                    normalised(run, states, run.expert_features), expert_x
                 ),
-                "style": feature_means(eps, run.observation_names, style_names),
+                "style": feature_means(eps, run.policies.observation_names, style_names),
             }
         )
         psi.append(
             successor_features(
-                [run.normalise(e.observations, run.diversity_features) for e in eps], gamma
+                [normalised(run, e.observations, run.diversity_features) for e in eps], gamma
             )
         )
     return rows, pairwise_distances(np.stack(psi)), rollouts
 
 
-def _expert_states(run: LoadedRun, traces: Any) -> NDArray[np.float64]:
+def _expert_states(run: CompletedRun, traces: Any) -> NDArray[np.float64]:
     features = list(run.expert_features)
-    cols = [run.observation_names.index(n) for n in features]
-    out: NDArray[np.float64] = (traces.columns(features) - run.obs_mean[cols]) / run.obs_std[cols]
+    saved = run.policies
+    cols = [saved.observation_names.index(n) for n in features]
+    out: NDArray[np.float64] = (traces.columns(features) - saved.obs_mean[cols]) \
+        / saved.obs_std[cols]
     return out
 
 
-def blocked_figures(run: LoadedRun, seed: int) -> dict[str, Any]:
+def blocked_figures(run: CompletedRun, seed: int) -> dict[str, Any]:
     """Success with a blocker on the straight line, over a grid of positions and sizes."""
     if run.character != "runner":
         raise UserError(
             f"--blocked needs the runner (it places a blocker); this run is {run.character}"
         )
-    settings, per_skill = [], np.zeros(run.skills)
+    settings: list[dict[str, Any]] = []
+    per_skill = np.zeros(run.skills)
     for position in BLOCKER_POSITIONS:
         for radius in BLOCKER_RADII:
             kwargs = {"blocked": True, "blocker_position": position, "blocker_radius": radius}
             rates = []
             for z in range(run.skills):
-                eps = run_episodes(run.character, run.policy(z), BLOCKED_EPISODES, seed, kwargs)
+                eps = run_episodes(run.simulator, skill_policy(run, z), BLOCKED_EPISODES,
+                                   seed, kwargs)
                 rates.append(float(np.mean([e.info["goal_reached"] for e in eps])))
             per_skill += np.array(rates)
             settings.append(
@@ -235,11 +198,11 @@ def blocked_figures(run: LoadedRun, seed: int) -> dict[str, Any]:
 
 
 def evaluate(
-    run: LoadedRun, episodes: int, seed: int, blocked: bool
+    run: CompletedRun, episodes: int, seed: int, blocked: bool
 ) -> tuple[dict[str, Any], list[list[Episode]]]:
     rows, distances, rollouts = skill_figures(run, episodes, seed)
     per_episode = [
-        np.stack([run.normalise(e.observations, run.diversity_features).mean(axis=0)
+        np.stack([normalised(run, e.observations, run.diversity_features).mean(axis=0)
                   for e in eps])
         for eps in rollouts
     ]  # Z x (E, |Dv|): each episode's mean diversity features, in offline stds

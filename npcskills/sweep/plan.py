@@ -8,8 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from npcskills.config.loading import TrainConfig, load_config
 from npcskills.errors import UserError
-from npcskills.train.config import TrainConfig, load_config
 
 MAX_TRIALS = 10_000
 MAX_SEEDS = 1000

@@ -25,17 +25,19 @@ def trial_run_dir(sweep_dir: Path, trial: TrialSpec) -> Path:
 def run_trial(sweep_dir: Path, plan: SweepPlan, trial: TrialSpec) -> dict[str, Any]:
     """Train (or finish training) the trial's run, evaluate it when the config has a
     character, and return its figures (:func:`trial_figures`)."""
-    from npcskills.train.run import train
+    from npcskills.evaluate.selection import select_policies
+    from npcskills.train.lifecycle import train
 
     run_dir = trial_run_dir(sweep_dir, trial)
     config = plan.config_of(trial)
     if not rundir.is_completed(run_dir):
         if rundir.checkpoint_path(run_dir).is_file():
-            train(None, (), resume=run_dir, quiet=True)
+            train(None, (), resume=run_dir, quiet=True, selector=select_policies)
         else:
             if run_dir.exists():  # started, but stopped before its first checkpoint
                 shutil.rmtree(run_dir)
-            train(plan.config_path, trial.overrides, out=run_dir, quiet=True)
+            train(plan.config_path, trial.overrides, out=run_dir, quiet=True,
+                  selector=select_policies)
     evaluation = None
     if config.character is not None and plan.eval_episodes > 0:
         from npcskills.evaluate.command import run_eval

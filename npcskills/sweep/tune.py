@@ -227,7 +227,7 @@ def _completed_names(sweep_dir: Path) -> set[str]:
 def prefetch_data(plan: SweepPlan, echo: Callable[[str], None]) -> None:
     """Collect (or find in the cache) every distinct dataset the trials need, once, before
     the trials start: concurrent trials would otherwise each collect the same data."""
-    from npcskills.train.config import to_dict
+    from npcskills.config.loading import to_dict
     from npcskills.train.data import prepare
 
     seen: set[str] = set()

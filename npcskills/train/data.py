@@ -18,12 +18,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 import npcskills
+from npcskills.config.bounds import check_data_paths
+from npcskills.config.schema import TrainConfig
 from npcskills.data.checks import row_blocks
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.npyfolder import dataset_sha256
 from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
-from npcskills.train.config import TrainConfig, check_data_paths
 
 
 def cache_dir(config: TrainConfig) -> Path:
@@ -170,39 +171,41 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         )
     check_rates(traces, traces_path, meta.control_dt, dataset_path)
     expert_features = tuple(
-        traces.feature_names if config.expert_features is None else config.expert_features
+        traces.feature_names if config.features.expert is None else config.features.expert
     )
     for name in expert_features:
         if name not in traces.feature_names:
             raise UserError(
-                f"'expert_features': '{name}' is not in the expert traces {traces_path.name} "
+                f"'features.expert': '{name}' is not in the expert traces {traces_path.name} "
                 f"(they carry: {', '.join(traces.feature_names)})"
             )
     unused = [n for n in traces.feature_names if n not in expert_features]
     if unused:
         log.append(
-            f"data: trace features not used by expert_features: {', '.join(unused)} "
-            f"(expert_features: {', '.join(expert_features)})"
+            f"data: trace features not used by features.expert: {', '.join(unused)} "
+            f"(features.expert: {', '.join(expert_features)})"
         )
     rows = dataset.size
-    if config.batch_size >= rows:
+    if config.optimiser.batch_size >= rows:
         warnings.append(
-            f"batch_size {config.batch_size} >= the dataset's {rows} transitions: every "
-            "value and policy step uses the whole dataset (the discriminator draws "
-            f"{config.batch_size} rows with replacement)"
+            f"optimiser.batch_size {config.optimiser.batch_size} >= the dataset's {rows} "
+            "transitions: every value and policy step uses the whole dataset (the "
+            "discriminator draws "
+            f"{config.optimiser.batch_size} rows with replacement)"
         )
-    diversity_features = tuple(names if config.diversity_features is None
-                               else config.diversity_features)
+    diversity_features = tuple(names if config.features.diversity is None
+                               else config.features.diversity)
     for name in diversity_features:
         if name not in names:
             raise UserError(
-                f"'diversity_features': '{name}' is not a feature of the dataset "
+                f"'features.diversity': '{name}' is not a feature of the dataset "
                 f"{dataset_path.name} (it has: {', '.join(names)})"
             )
     index = {n: i for i, n in enumerate(names)}
     expert_columns = np.array([index[n] for n in expert_features], dtype=np.int64)
     diversity_columns = np.array([index[n] for n in diversity_features], dtype=np.int64)
-    policy_features = _features_of("policy_features", config.policy_features, names, dataset_path)
+    policy_features = _features_of("features.policy", config.features.policy, names,
+                                   dataset_path)
     policy_columns = np.array([index[n] for n in policy_features], dtype=np.int64)
     mean, std = column_moments(dataset.observations)
     std = np.where(std < 1e-6, 1.0, std)  # a constant feature stays as it is
@@ -224,7 +227,7 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         diversity_features=diversity_features,
         warnings=tuple(warnings),
         policy_features=policy_features,
-        history=config.history,
+        history=config.features.history,
     )
 
 

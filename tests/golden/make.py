@@ -194,14 +194,19 @@ def keeping_checkpoint(boundary: int | None, into: Path) -> Iterator[None]:
 
 def train_case(case: Case, work: Path, resume_copy: Path | None = None) -> Path:
     """Train ``case`` in ``work``/run; the config file is written there too."""
-    from npcskills.train.run import train
+    from npcskills.train.lifecycle import train
 
+    try:  # the selector given since training stopped importing the evaluation
+        from npcskills.evaluate.selection import select_policies as selector
+    except ImportError:
+        selector = None
     config_path = work / "config.yaml"
     config_path.write_text(yaml.safe_dump(config_for(case, work / "cache")))
     run_dir = work / "run"
     at = case.resume_at if resume_copy is not None else None
     with keeping_checkpoint(at, resume_copy or work / "unused.pt"):
-        train(config_path, out=run_dir, quiet=True)
+        train(config_path, out=run_dir, quiet=True,
+              **({"selector": selector} if selector is not None else {}))
     return run_dir
 
 

@@ -1,19 +1,18 @@
 """``npcskills init``: a commented starter config, generated from the config dataclasses.
 
-Every key, its default and its meaning come from :mod:`npcskills.train.config` (the field
+Every key, its default and its meaning come from :mod:`npcskills.config.schema` (the field
 docstrings are read from its source); :data:`BOUNDS` states, in words, the range that
-:func:`~npcskills.train.config.validate` enforces (both read
-:data:`npcskills.train.config.BOUNDS`). A starter for a built-in character carries its demo's values
-(``demos/<character>.yaml``, checked by a test), so it trains as is in a few minutes;
-the ``custom`` starter reads a studio's own files (``character: null``).
-This module does not import torch.
+:func:`~npcskills.config.bounds.validate` enforces (both read
+:data:`npcskills.config.bounds.BOUNDS`). A starter for a built-in character is its demo config
+(``demos/<character>.yaml``, installed with the package as ``npcskills.demos``) over the
+defaults, so it trains as is in a few minutes; the ``custom`` starter reads a studio's own
+files (``character: null``). This module does not import torch.
 """
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
+import importlib.resources
 import re
 import textwrap
 from dataclasses import dataclass, field
@@ -22,20 +21,22 @@ from typing import Any
 
 import yaml
 
-from npcskills.envs.walker import WalkerEnv
+from npcskills.config.bounds import BOUNDS as _BOUNDS
+from npcskills.config.loading import config_from_dict
+from npcskills.config.reference import field_docs
+from npcskills.config.schema import TrainConfig
 from npcskills.errors import UserError
-from npcskills.train import config as config_module
-from npcskills.train.config import DataConfig, TrainConfig
+from npcskills.fileio import atomic_write_text, ensure_writable
 
 CUSTOM = "custom"
 """The starter name for a studio's own dataset and traces (``character: null``)."""
 
-BOUNDS: dict[str, str] = {key: bound.words for key, bound in config_module.BOUNDS.items()}
-"""Every config key (dotted for ``data``) -> the values ``validate`` accepts, in words (from
-the one table, :data:`npcskills.train.config.BOUNDS`)."""
+BOUNDS: dict[str, str] = {key: bound.words for key, bound in _BOUNDS.items()}
+"""Every config key (dotted within its section) -> the values ``validate`` accepts, in words
+(from the one table, :data:`npcskills.config.bounds.BOUNDS`)."""
 
-ADVANCED_FROM = "gamma"
-"""The first key of the part of the file that is rarely changed."""
+ADVANCED_FROM = "networks"
+"""The first section of the part of the file that is rarely changed."""
 
 COLLECTION_KEYS = ("behaviour", "episodes", "expert_episodes", "seed", "expert_seed")
 """``data`` keys that only matter when data is collected (left out of the custom starter)."""
@@ -43,73 +44,26 @@ COLLECTION_KEYS = ("behaviour", "episodes", "expert_episodes", "seed", "expert_s
 
 @dataclass(frozen=True)
 class Starter:
-    """What ``npcskills init NAME`` writes: a description and values over the defaults."""
+    """What ``npcskills init NAME`` writes: a description and values over the defaults (a
+    demo's starter reads its values from the demo config)."""
 
     description: str
     values: dict[str, Any] = field(default_factory=dict)
+    demo: str | None = None  # the demo config in npcskills.demos (demos/ in the repository)
 
-
-_DEMO_TUNING: dict[str, Any] = {
-    "hidden": [128, 128],
-    "batch_size": 512,
-    "discriminator_steps": 500,
-    "expert_value_steps": 1000,
-    "skill_init_steps": 200,
-    "value_steps": 300,
-    "skill_steps": 100,
-    "policy_hidden": [256, 256],
-    "lr_mu": 10.0,
-}
-_DEMO_DATA: dict[str, Any] = {"behaviour": "mixed", "seed": 0, "expert_seed": 1}
 
 STARTERS: dict[str, Starter] = {
     "runner": Starter(
         "5 runner skills that each reach the goal like the expert, each by its own route "
-        "(demos/runner.yaml; about 3.5 minutes on 2 cores).",
-        {
-            "character": "runner",
-            "data": {**_DEMO_DATA, "episodes": 200, "expert_episodes": 20},
-            "expert_features": ["vx", "goal_dx"],
-            "diversity_features": ["y"],
-            **_DEMO_TUNING,
-            "outer_iterations": 12,
-            "policy_steps": 3000,
-        },
+        "(demos/runner.yaml).", demo="runner.yaml",
     ),
     "walker": Starter(
         "5 walker gaits at the expert's forward speed that differ in torso height and pitch, "
-        "without the scripted gait's phase clock (demos/walker.yaml; about 6 minutes on 2 "
-        "cores).",
-        {
-            "character": "walker",
-            "data": {**_DEMO_DATA, "episodes": 150, "expert_episodes": 10},
-            "expert_features": ["torso_vx", "torso_vy"],
-            "diversity_features": ["torso_height", "torso_pitch"],
-            **_DEMO_TUNING,
-            "outer_iterations": 18,
-            "policy_steps": 6000,
-            "policy_skip_terminal_episodes": True,
-            "epsilon": 1.5,
-            # every feature but the scripted gait's phase clock
-            "policy_features": [
-                n for n in WalkerEnv.observation_names if n not in ("phase_sin", "phase_cos")
-            ],
-            "history": 4,
-        },
+        "without the scripted gait's phase clock (demos/walker.yaml).", demo="walker.yaml",
     ),
     "quadruped": Starter(
         "5 quadruped trots at the expert's velocity that differ in base height and posture "
-        "(demos/quadruped.yaml; about 4.5 minutes on 2 cores).",
-        {
-            "character": "quadruped",
-            "data": {**_DEMO_DATA, "episodes": 150, "expert_episodes": 10},
-            "expert_features": ["base_vx", "base_vy", "yaw_rate"],
-            "diversity_features": ["base_height", "gravity_x", "gravity_y"],
-            **_DEMO_TUNING,
-            "outer_iterations": 18,
-            "policy_steps": 6000,
-            "log_ratio_clip": 5.0,
-        },
+        "(demos/quadruped.yaml).", demo="quadruped.yaml",
     ),
     CUSTOM: Starter(
         "skills learnt from a studio's own files, no built-in character. Put your offline "
@@ -125,21 +79,12 @@ STARTERS: dict[str, Starter] = {
 STARTER_NAMES = tuple(STARTERS)
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """Field name -> its docstring (the string literal after the field), one line each."""
-    tree = ast.parse(inspect.getsource(config_module))
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
-    docs: dict[str, str] = {}
-    for stmt, after in zip(node.body, node.body[1:]):
-        if (
-            isinstance(stmt, ast.AnnAssign)
-            and isinstance(stmt.target, ast.Name)
-            and isinstance(after, ast.Expr)
-            and isinstance(after.value, ast.Constant)
-            and isinstance(after.value.value, str)
-        ):
-            docs[stmt.target.id] = " ".join(after.value.value.split()).replace("``", "`")
-    return docs
+def demo_values(name: str) -> dict[str, Any]:
+    """The raw mapping of the installed demo config ``name`` (``demos/`` in the repository)."""
+    text = (importlib.resources.files("npcskills.demos") / name).read_text(encoding="utf-8")
+    raw = yaml.safe_load(text)
+    assert isinstance(raw, dict), name
+    return raw
 
 
 def _comment(text: str, indent: str) -> list[str]:
@@ -164,8 +109,8 @@ def _section(cls: type, values: Any, prefix: str, indent: str, skip: tuple[str, 
         if f.name == ADVANCED_FROM and not prefix:
             lines += [
                 "",
-                "# ---- Networks and optimisation: the values below usually do; lower the "
-                "*_steps to try things fast. ----",
+                "# ---- How the method runs: the defaults below are what the demos train "
+                "with; lower the *steps to try things fast. ----",
             ]
         if lines or not prefix:
             lines.append("")
@@ -174,7 +119,7 @@ def _section(cls: type, values: Any, prefix: str, indent: str, skip: tuple[str, 
         lines += _comment(docs[f.name] + bound, indent)
         if dataclasses.is_dataclass(value):
             lines.append(f"{indent}{f.name}:")
-            extra = COLLECTION_KEYS if values.character is None else ()
+            extra = COLLECTION_KEYS if f.name == "data" and values.character is None else ()
             lines += _section(type(value), value, f"{key}.", indent + "  ", extra)
             if extra:
                 lines += _comment(
@@ -193,9 +138,8 @@ def starter_config(name: str) -> TrainConfig:
         raise UserError(
             f"unknown starter '{name}' (choose one of {', '.join(STARTER_NAMES)})"
         )
-    values = dict(STARTERS[name].values)
-    data = DataConfig(**values.pop("data", {}))
-    return TrainConfig(data=data, **values)
+    starter = STARTERS[name]
+    return config_from_dict(demo_values(starter.demo) if starter.demo else dict(starter.values))
 
 
 def starter_text(name: str, file_name: str = "demo.yaml") -> str:
@@ -222,8 +166,6 @@ def starter_text(name: str, file_name: str = "demo.yaml") -> str:
 
 def write_starter(name: str, out: Path, force: bool = False) -> Path:
     """Write starter ``name`` to ``out`` atomically; refuse to overwrite without ``force``."""
-    from npcskills.fileio import atomic_write_text, ensure_writable
-
     text = starter_text(name, str(out))
     if out.exists() and not out.is_dir() and not force:
         raise UserError(f"{out}: already exists; use --force to overwrite it")

@@ -1,5 +1,7 @@
-"""Policy selection by rollouts: each skill's policy is the snapshot of the policy phase that
-keeps the task in the character's simulator and moves most like its own ratios.
+"""Policy selection by rollouts (experimental): each skill's policy is the snapshot of the
+policy phase that keeps the task in the character's simulator and moves most like its own
+ratios. Training takes the snapshots (``npcskills.train.extraction``) and hands them here
+(:func:`select_policies`, the ``selector`` of ``npcskills.train.lifecycle.train``).
 
 Weighted BC fits the same weighted data about equally well offline from any start and at
 any late step, yet closed-loop behaviour differs widely between such fits. Measured on the
@@ -10,7 +12,8 @@ and 0.87. Rolling the snapshots out picks among fits the offline loss cannot tel
 On the demos' final trainings it did not help (docs/method.md, "Policy extraction"), so it is
 off by default and in the demos.
 
-The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E episodes each:
+The rule, per skill, over the snapshots (at ``extraction.SNAPSHOT_FRACTIONS`` of the
+policy steps), E episodes each:
 
 1. a snapshot *keeps the task* when none of its episodes ends in a fall and its mean task
    metric is at least :data:`TASK_SHARE` x the expert traces' (0.9: above the 0.8 of the
@@ -22,7 +25,7 @@ The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E epis
 
 The episodes come from seed stream :data:`SELECTION_STREAM` (``rollout.run_episodes``):
 no evaluation seed reaches them. A run from files has no simulator and keeps the last step's
-policies; so does a run with ``policy_selection_episodes: 0``.
+policies; so does a run with ``experimental.policy_selection_episodes: 0``.
 """
 
 from __future__ import annotations
@@ -36,21 +39,21 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-SNAPSHOT_FRACTIONS = (1 / 2, 2 / 3, 5 / 6, 1.0)
-"""Where in the policy phase the snapshots are taken (the last is the end)."""
+from npcskills import envs
+from npcskills.config.schema import TrainConfig
+from npcskills.evaluate.evaluation import TorchSkill
+from npcskills.networks import TanhGaussianPolicies
+from npcskills.rollout import feature_means, run_episodes
+from npcskills.train.data import PreparedData
+from npcskills.train.summary import saved_policies
+from npcskills.train.trainer import Outcome
+
 SELECTION_STREAM = 0x5E1EC7
 """The selection's seed stream (``npcskills.data.collect.episode_seeds``)."""
 TASK_SHARE = 0.9
 """A snapshot keeps the task at or above this share of the expert traces' task metric."""
 
 State = dict[str, Tensor]
-
-
-def snapshot_steps(policy_steps: int) -> tuple[int, ...]:
-    """The policy steps after which a snapshot is kept, ascending (none for 0 steps)."""
-    if policy_steps <= 0:
-        return ()
-    return tuple(sorted({max(1, round(policy_steps * f)) for f in SNAPSHOT_FRACTIONS}))
 
 
 @dataclass(frozen=True)
@@ -103,9 +106,6 @@ def select(
     None (traces without the task's features): no task share is asked, only no falls.
     Returns the composed state and the record ``summary.json`` keeps.
     """
-    from npcskills import envs
-    from npcskills.rollout import feature_means, run_episodes
-
     names = envs.character_class(character).observation_names
     bar = -np.inf if expert_task is None else TASK_SHARE * expert_task
     skills = styles.shape[0]
@@ -139,3 +139,35 @@ def select(
         "candidates": [[asdict(c) for c in row] for row in table],
     }
     return compose(snapshots, chosen), record
+
+
+def select_policies(config: TrainConfig, data: PreparedData, out: Outcome,
+                    styles: list[dict[str, float]], log: Callable[[str], None]) -> dict[str, Any]:
+    """Per skill, the snapshot of the policy phase that its rollouts rate best; the run's
+    policies (``out.policies``) become the chosen ones. ``styles``: the summary's per-skill
+    weighted means of the diversity features. Returns the record for ``summary.json``
+    (a :data:`npcskills.train.lifecycle.PolicySelector`)."""
+    assert config.character is not None
+    saved = saved_policies(config, data, out)  # the inputs' normalisation and the bounds
+
+    def source(state: dict[str, Any], z: int) -> TorchSkill:
+        net = TanhGaussianPolicies.from_state(config.skills, out.policy_width,
+                                              out.action_width, config.policy_layers(), state)
+        return TorchSkill(saved, net, z)
+
+    expert = envs.character_class(config.character).traces_task_metric(data.traces)
+    composed, record = select(
+        config.character,
+        out.policy_snapshots,
+        source,
+        styles=np.array([[row[f] for f in data.diversity_features] for row in styles]),
+        style_names=list(data.diversity_features),
+        style_std=np.asarray(data.obs_std, dtype=np.float64)[data.diversity_columns],
+        expert_task=expert,
+        episodes=config.experimental.policy_selection_episodes,
+        seed=config.seed,
+        log=log,
+    )
+    out.policies.load_state_dict(composed)
+    log(f"policy selection: chose the snapshots at steps {record['chosen_step']}")
+    return record

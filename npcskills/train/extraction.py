@@ -1,0 +1,124 @@
+"""Policy extraction: each skill's policy by behaviour cloning of the data its ratios weigh.
+
+The weights a skill clones with are built once, when the phase starts (the ratios are final
+by then), as one callable from row indices to weights (:func:`bc_weights`): the config's
+``extraction.weights`` (each row's own clipped ratio, or its episode's mean) and then
+``extraction.leave_out`` (rows given weight 0). The step itself has no branches
+(docs/method.md, "Policy extraction").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from npcskills.config.schema import EPISODE, TERMINAL_EPISODES, TrainConfig
+from npcskills.errors import UserError
+from npcskills.train.diagnostics import terminal_episode_rows
+from npcskills.train.phases import Context
+from npcskills.train.shaping import TrainingData
+from npcskills.train.state import TrainerState
+
+Weights = Callable[[Tensor], Tensor]
+"""Row indices [Z, B] -> each skill's behaviour-cloning weights of those rows [Z, B]."""
+
+SNAPSHOT_FRACTIONS = (1 / 2, 2 / 3, 5 / 6, 1.0)
+"""Where in the policy phase the snapshots for selection by rollouts are taken (the last is
+the end; npcskills/evaluate/selection.py chooses among them)."""
+
+
+def snapshot_steps(policy_steps: int) -> tuple[int, ...]:
+    """The policy steps after which a snapshot is kept, ascending (none for 0 steps)."""
+    if policy_steps <= 0:
+        return ()
+    return tuple(sorted({max(1, round(policy_steps * f)) for f in SNAPSHOT_FRACTIONS}))
+
+
+def left_out_rows(config: TrainConfig, data: TrainingData, dataset: Path) -> Tensor | None:
+    """The rows behaviour cloning gives weight 0, [N] bool (``extraction.leave_out``); None
+    when nothing is left out. Refused when it would leave out every row."""
+    if config.extraction.leave_out != TERMINAL_EPISODES:
+        return None
+    skipped = terminal_episode_rows(data.episode_ids, data.terminals)
+    if skipped.all():
+        raise UserError(
+            f"{dataset}: every episode ends in a terminal, so 'extraction.leave_out: "
+            f"{TERMINAL_EPISODES}' would leave behaviour cloning no rows"
+        )
+    return torch.from_numpy(skipped) if skipped.any() else None
+
+
+@torch.no_grad()
+def episode_log_weights(log_w: Tensor, episode: Tensor) -> Tensor:
+    """[Z, N]: every row's log-weight replaced by the log of its skill's mean weight over the
+    row's episode ([N], 0..E-1). Each episode keeps the total weight ``log_w`` gives it,
+    spread evenly over its rows."""
+    top = log_w.max(dim=1, keepdim=True).values  # no overflow in exp
+    count = int(episode.max()) + 1
+    sums = torch.zeros(log_w.shape[0], count, dtype=log_w.dtype)
+    sums.index_add_(1, episode, (log_w - top).exp())
+    rows = torch.bincount(episode, minlength=count).to(log_w.dtype)
+    return ((sums / rows).log() + top)[:, episode]
+
+
+def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> Weights:
+    """The weights every policy step clones with, from the final ratios (built once)."""
+    n, read = ctx.data.n, ctx.read
+    if ctx.config.extraction.weights == EPISODE:
+        table = episode_log_weights(read.weights(state.log_eta[:, :n]), ctx.data.episode)
+
+        def log_weights(idx: Tensor) -> Tensor:
+            return torch.gather(table, 1, idx)
+    else:
+        log_eta = state.log_eta
+
+        def log_weights(idx: Tensor) -> Tensor:
+            return read.weights(torch.gather(log_eta, 1, idx))
+
+    if left_out is None:
+        return lambda idx: log_weights(idx).exp()
+    return lambda idx: log_weights(idx).exp().masked_fill(left_out[idx], 0.0)
+
+
+class PolicyPhase:
+    name = "policy"
+
+    def __init__(self, ctx: Context, left_out: Tensor | None) -> None:
+        self.ctx, self.left_out = ctx, left_out
+        self.steps = ctx.config.extraction.steps
+        selecting = ctx.config.experimental.policy_selection_episodes > 0
+        self.snapshot_marks = snapshot_steps(self.steps) if selecting else ()
+        self.weights: Weights | None = None  # built at the phase's first step, not saved
+
+    def total(self) -> int:
+        return self.steps
+
+    def done(self, state: TrainerState) -> int:
+        return state.step
+
+    def pending(self, state: TrainerState) -> bool:
+        return state.step < self.steps
+
+    def step(self, state: TrainerState) -> float:
+        ctx = self.ctx
+        if self.weights is None:
+            self.weights = bc_weights(ctx, state, self.left_out)
+        z = ctx.config.skills
+        idx = ctx.sample.indices(z, ctx.data.n)  # [Z, B]
+        policies = state.networks.policies
+        log_prob = policies.log_prob(ctx.data.policy.of(idx), ctx.data.unit_actions.gather(idx))
+        loss = -(self.weights(idx) * log_prob).mean(dim=1).sum()
+        state.apply("policies", loss, ctx.config.optimiser.lr)
+        return float(loss.detach()) / z
+
+    def after_step(self, state: TrainerState) -> None:
+        if state.step in self.snapshot_marks:
+            state.policy_snapshots[state.step] = {
+                k: v.detach().clone() for k, v in state.networks.policies.state_dict().items()
+            }
+
+    def finish(self, state: TrainerState) -> bool:
+        return True

@@ -1,0 +1,221 @@
+"""What a finished run says: ``summary.json``'s figures, the ratios and the saved policies.
+
+Every figure comes from the trainer's :class:`~npcskills.train.trainer.Outcome` and the
+prepared data; nothing here trains or reads a policy's actions. :func:`skills_table` is the
+table ``npcskills train`` prints at the end.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+import npcskills
+from npcskills import rundir
+from npcskills.config.schema import CONSTRAINT_TOLERANCE, TrainConfig
+from npcskills.fileio import file_sha256, finite_for_json
+from npcskills.train import dice
+from npcskills.train.data import PreparedData
+from npcskills.train.diagnostics import terminal_diagnostics
+from npcskills.train.trainer import Outcome
+
+COVERAGE_ACCURACY = 0.99
+"""Expert-vs-offline accuracy at or above which the traces count as not covered."""
+
+
+def inputs_of(data: PreparedData) -> dict[str, str]:
+    """The files a run trains on and their sha256, as the checkpoint and summary keep them."""
+    return {
+        "dataset": str(data.dataset_path.resolve()),
+        "dataset_sha256": data.data_sha256,
+        "traces": str(data.traces_path.resolve()),
+        "traces_sha256": file_sha256(data.traces_path),
+    }
+
+
+def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
+                  run_id: str) -> dict[str, Any]:
+    """Every figure of summary.json but the policy selection and the wall time, which the
+    caller adds once the policies are final."""
+    phi = [float(v) for v in out.kl]  # unclipped: the constraint as it stands
+    within = constraint_check(config, phi, out.algorithm.doi_loop)
+    n = out.n
+    # the ratios as BC weighs them (clipped when log_ratio_clip is set), [Z, R]; with
+    # extraction.leave_out BC leaves those rows out of these
+    ess = dice.effective_sample_size(out.weights[:, :n])  # over the offline rows
+    accuracy = out.expert_accuracy
+    summary = {
+        "status": "completed",
+        "env": config.character or data.dataset.metadata.env,
+        "algorithm": config.algorithm,
+        "skills": config.skills,
+        "epsilon": config.epsilon,
+        "seed": config.seed,
+        "kl_estimates": phi,
+        "kl_within_eps": within,
+        "constraints_met": None if within is None else all(within),
+        "imitation_weights": [float(v) for v in out.imitation_weights],
+        # the loop iteration whose ratios each skill's policy trained on: the last, or the
+        # skill's last iterate within 1.1 epsilon when the last was above (docs/method.md)
+        "ratio_iteration": out.ratio_iterations,
+        "ratio_l1_pairwise": dice.pairwise_l1(out.weights, out.log_count),
+        "effective_sample_size": [float(v) for v in ess],
+        "discriminator": {
+            "expert_vs_offline_accuracy": accuracy,
+            "skill_accuracy": out.skill_accuracy,
+            "skill_accuracy_fit_rows": out.skill_accuracy_fit,
+        },
+        **_means(config, data, out),
+        "coverage_warning": bool(accuracy >= COVERAGE_ACCURACY),
+        "terminal_diagnostics": _failure(data, out),
+        "absorbing_rows": int(out.absorbing),
+        # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
+        # figure. An epsilon above it makes uniform weights feasible, which does not make the
+        # constraint slack at the diversity optimum (docs/method.md, "Choosing epsilon").
+        "offline_kl_to_expert": out.offline_kl_to_expert,
+        "data": {
+            **inputs_of(data),
+            "transitions": data.dataset.size,
+            "expert_states": int(len(data.traces.observations)),
+        },
+        "npcskills_version": npcskills.__version__,
+        "run_id": run_id,
+    }
+    finite: dict[str, Any] = finite_for_json(summary)
+    return finite
+
+
+def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, Any]:
+    """Each skill's weighted means of the diversity and the expert features (its style and
+    its imitation), and the expert traces' own means."""
+    eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
+    means = weighted_column_means(eta / eta.mean(axis=1, keepdims=True),
+                                  data.dataset.observations)  # [Z, D]
+
+    def named(z: int, names: Any, columns: Any) -> dict[str, float]:
+        return {name: float(means[z, col]) for name, col in zip(names, columns)}
+
+    expert = data.traces.columns(list(data.expert_features)).mean(axis=0)
+    return {
+        "style": [named(z, data.diversity_features, data.diversity_columns)
+                  for z in range(config.skills)],
+        "expert_feature_means": [named(z, data.expert_features, data.expert_columns)
+                                 for z in range(config.skills)],
+        "expert_traces_means": {name: float(v) for name, v in zip(data.expert_features, expert)},
+    }
+
+
+@torch.no_grad()
+def _failure(data: PreparedData, out: Outcome) -> dict[str, Any]:
+    """The label-free weight-on-failure diagnostics (npcskills/train/diagnostics.py)."""
+    n, ds = out.n, data.dataset
+    return terminal_diagnostics(
+        episode_ids=ds.episode_ids,
+        terminals=ds.terminals,
+        observations=ds.observations,
+        observation_names=tuple(ds.metadata.observation_names),
+        trace_states=data.traces.observations,
+        trace_names=tuple(data.traces.feature_names),
+        expert_features=tuple(data.expert_features),
+        log_eta_expert=out.log_eta_expert[:, :n].numpy(),
+        log_eta=out.weights[:, :n].numpy(),
+        reward_rows=out.reward_expert[0, :n].numpy(),
+        reward_expert_states=out.expert_state_rewards[0].numpy(),
+        skills_have_own_ratios=out.algorithm.skill_ratios != "uniform",
+    )
+
+
+def weighted_column_means(
+    eta: np.ndarray, raw: np.ndarray, chunk: int = 1 << 16
+) -> np.ndarray:
+    """mean_N(eta_z * x[:, d]) for every skill and column, [Z, D], over row blocks in float64
+    (``raw`` (N, D) may be a memory map: read once, in order, never whole)."""
+    total = np.zeros((eta.shape[0], raw.shape[1]))
+    for start in range(0, len(raw), chunk):
+        block = np.asarray(raw[start : start + chunk], dtype=np.float64)
+        total += eta[:, start : start + chunk].astype(np.float64) @ block
+    out: np.ndarray = total / len(raw)
+    return out
+
+
+def ratios_of(out: Outcome) -> rundir.Ratios:
+    """The final log-ratios over the offline rows, and the absorbing state's apart."""
+    n = out.n
+    log_eta, log_eta_e = out.log_eta.numpy(), out.log_eta_expert.numpy()
+    empty = np.zeros(0, np.float32)
+    return rundir.Ratios(
+        log_eta=log_eta[:, :n],
+        log_eta_expert=log_eta_e[:, :n],
+        log_eta_absorbing=log_eta[:, n:].reshape(-1) if out.absorbing else empty,
+        log_eta_expert_absorbing=log_eta_e[:, n:].reshape(-1) if out.absorbing else empty,
+        absorbing_count=int(out.absorbing),
+        reward_expert=out.reward_expert[:, :n].numpy(),
+    )
+
+
+def constraint_check(config: TrainConfig, phi: list[float], loop: bool) -> list[bool] | None:
+    """Per skill, unclipped phi_z <= CONSTRAINT_TOLERANCE * epsilon; None without a DOI loop
+    (the baselines have no constraint)."""
+    if not loop:
+        return None
+    return [v <= CONSTRAINT_TOLERANCE * config.epsilon for v in phi]
+
+
+def saved_policies(config: TrainConfig, data: PreparedData, out: Outcome) -> rundir.SavedPolicies:
+    """Everything an export needs, without the trainer: weights, normalisation, names,
+    bounds, and the parity sample of offline observations."""
+    meta = data.dataset.metadata
+    rows, low, high = rundir.parity_sample(
+        data.dataset.observations, data.dataset.episode_ids, data.policy_columns, data.history
+    )
+    return rundir.SavedPolicies(
+        skills=config.skills,
+        hidden=tuple(config.policy_layers()),
+        state_dict=out.policies.state_dict(),
+        obs_mean=np.array(data.obs_mean, dtype=np.float32),
+        obs_std=np.array(data.obs_std, dtype=np.float32),
+        action_low=np.array(meta.action_low, dtype=np.float32),
+        action_high=np.array(meta.action_high, dtype=np.float32),
+        observation_names=tuple(meta.observation_names),
+        action_names=tuple(meta.action_names),
+        control_dt=float(meta.control_dt),
+        env=config.character or meta.env,
+        env_id=meta.extra.get("env_id"),
+        algorithm=config.algorithm,
+        epsilon=config.epsilon,
+        kl_estimates=tuple(float(v) for v in out.kl),
+        data_sha256=data.data_sha256,
+        parity_observations=rows,
+        data_low=low,
+        data_high=high,
+        policy_features=tuple(data.policy_features),
+        history=data.history,
+    )
+
+
+def skills_table(summary: dict[str, Any]) -> str:
+    """The closing table: one row per skill, KL, imitation weight, ESS and style means."""
+    features = list(summary["style"][0]) if summary["style"] else []
+    shown = features[:6]
+    head = ["skill", "KL", "weight", "ESS", *shown]
+    rows = [head]
+    for z in range(summary["skills"]):
+        rows.append(
+            [
+                str(z),
+                f"{summary['kl_estimates'][z]:.3f}",
+                f"{summary['imitation_weights'][z]:.2f}",
+                f"{summary['effective_sample_size'][z]:.0f}",
+                *(f"{summary['style'][z][f]:.3f}" for f in shown),
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    extra = (
+        f" (+{len(features) - len(shown)} more style features in summary.json)"
+        if len(features) > len(shown)
+        else ""
+    )
+    return "\n".join(lines) + extra
