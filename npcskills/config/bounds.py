@@ -4,7 +4,8 @@
 comments every key with its words, and docs/config.md is generated from it with the schema
 (:mod:`npcskills.config.reference`; a test compares them). :func:`validate` also refuses
 combinations that cannot mean what they say; :func:`unused_keys` names keys a config states
-that another key makes meaningless (train and validate print them as warnings). This module does not import torch.
+that another key makes meaningless (train and validate print them as warnings). This module
+does not import torch.
 """
 
 from __future__ import annotations
