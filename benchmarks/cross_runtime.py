@@ -3,7 +3,8 @@
 The run is exported, into a temporary folder, in every shape an integrator gets: the
 native per-skill files and the bundle (``--bundle``), and both engine flavors
 (``mlagents``, ``godot``). Each file then runs on the export's own parity inputs (the
-offline rows saved in the run and the extreme rows, docs/asset-format.md "Parity") in
+offline rows saved in the run, rows over their range and far-out rows, docs/asset-format.md
+"Parity") in
 
 - onnxruntime (CPU, one thread): the reference, itself compared with torch by the export
   (``parity_vs_torch``, from the manifest, printed beside it);
@@ -13,9 +14,11 @@ offline rows saved in the run and the extreme rows, docs/asset-format.md "Parity
   precision, which is bf16 on CPUs with AVX512-BF16 or AMX (the figure a user gets by
   not asking).
 
-The figure is the max |runtime - onnxruntime| over every row, in the output's units
-(the character's for native, [-1, 1] for the engine flavors; the same numbers for every
-npcskills character, whose bounds are [-1, 1]). JSON on stdout.
+The figure is the max |runtime - onnxruntime| per file and set of rows, in the output's
+units (the character's for native, [-1, 1] for the engine flavors; the same numbers for
+every npcskills character, whose bounds are [-1, 1]); ``max_abs_diff`` is the worst over the
+sets the export gates on (the dataset's rows and their range), ``max_abs_diff_far_out``
+over the far-out rows, where float32 sums in another order differ most. JSON on stdout.
 
     pip install -e ".[runtimes]"     # tract and openvino
     python benchmarks/cross_runtime.py --run RUN_DIR [--json OUT]
@@ -138,12 +141,16 @@ def measure(run_dir: Path, out: Path) -> dict[str, Any]:
             figures = compare(folder / entry["file"], flavor, is_bundle, run.saved.skills,
                               observations)
             assets.append({"flavor": flavor, "file": entry["file"],
-                           "parity_vs_torch": entry["parity_max_abs_diff"], **figures})
+                           "parity_vs_torch": {k: v["max_abs_diff"]
+                                               for k, v in entry["parity"].items()},
+                           **figures})
     import openvino
     import tract
 
-    def worst(name: str) -> float:
-        return max(max(a[name]["dataset"], a[name]["extreme"]) for a in assets)
+    def worst(name: str, far_out: bool = False) -> float:
+        """Over the sets the export gates on (dataset, in range), or over the far-out rows."""
+        kinds = ["far_out"] if far_out else [k for k in observations if k != "far_out"]
+        return max(a[name][kind] for a in assets for kind in kinds)
 
     return {
         "run_dir": str(run_dir),
@@ -153,11 +160,14 @@ def measure(run_dir: Path, out: Path) -> dict[str, Any]:
         "reference": f"onnxruntime {ort.__version__}, CPU, 1 thread",
         "versions": {"onnxruntime": ort.__version__, "tract": tract.version(),
                      "openvino": openvino.__version__},
+        "max_abs_diff_far_out": {name: worst(name, far_out=True)
+                                 for name in ("tract", "openvino_f32", "openvino_default")},
         "max_abs_diff": {
             "tract": worst("tract"),
             "openvino_f32": worst("openvino_f32"),
             "openvino_default": worst("openvino_default"),
-            "onnxruntime_vs_torch": max(a["parity_vs_torch"] for a in assets),
+            "onnxruntime_vs_torch": {kind: max(a["parity_vs_torch"][kind] for a in assets)
+                                     for kind in observations},
         },
         "openvino_default_precision": assets[0]["openvino_default"]["precision"],
         "assets": assets,

@@ -17,9 +17,10 @@ The bundle splits the rows by its ``skill`` input (Equal, NonZero, Gather), runs
 skill's layers on its own rows and puts the means back in row order (ScatterND, over NaN
 for rows with an invalid index) before the tanh, so it costs one MLP, not one per skill.
 
-Nothing is written before onnxruntime's output matches the torch policy to
-:data:`PARITY_TOLERANCE` on offline and extreme observations (:class:`ParityError`); the
-offline ones are the sample saved in the run at training time, so the dataset may be gone.
+Nothing is written before onnxruntime's output matches the torch policy on the dataset's
+rows and on rows over their range with a margin (:mod:`npcskills.exporters.parity`,
+:class:`ParityError`); far-out rows are checked and reported in the manifest, and refuse the
+export only with ``strict_parity`` (``--strict-parity``).
 Each flavor's tensor names, units, default opset and outputs are its record in
 :mod:`npcskills.flavors`; one builder serves them all.
 """
@@ -49,18 +50,25 @@ from npcskills.runtime import (
     MANIFEST,
     METADATA_KEYS,
     SKILL_INPUT,
-    session_options,
 )
 
 from .engine_kit import kit_files
+from .parity import (
+    IN_RANGE_MARGIN,
+    PARITY_ATOL,
+    PARITY_RTOL,
+    SETS,
+    SetParity,
+    check_parity,
+    parity_observations,
+    parity_tolerance,
+)
 from .run import TrainedRun, latest_run
 
 __all__ = ["ParityError", "build_model", "check_parity", "export", "parity_observations"]
 
 MIN_OPSET, MAX_OPSET = 9, 21
 BUNDLE_MIN_OPSET = 11  # ScatterND
-PARITY_TOLERANCE = 1e-5
-"""Max |onnxruntime - torch| per unit of half action range (exactly 1e-5 for [-1, 1])."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class ExportResult:
     opset: int
     files: list[dict[str, Any]] = field(default_factory=list)  # the manifest's entries
     kit: list[str] = field(default_factory=list)  # the engine kit's files, relative to out
+    parity_line: str = ""  # the parity figures in one line, for the command's output
 
 
 # -- the graph ------------------------------------------------------------------------------
@@ -302,90 +311,6 @@ def _metadata(run: TrainedRun, skill: int | None, flavor: str) -> dict[str, str]
     return meta
 
 
-# -- parity ---------------------------------------------------------------------------------
-def torch_reference(run: TrainedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-    """Every skill's deterministic action in [-1, 1] from the torch policy on policy inputs
-    ``obs`` (B, I): (Z, B, A)."""
-    import torch
-
-    with torch.no_grad():
-        saved = run.saved
-        x = (torch.from_numpy(obs) - torch.tensor(saved.input_mean)) / torch.tensor(
-            saved.input_std
-        )
-        unit: NDArray[np.float32] = run.network.deterministic(x).numpy()
-    return unit
-
-
-def parity_observations(run: TrainedRun) -> dict[str, NDArray[np.float32]]:
-    """The offline policy inputs saved at training time and extreme inputs, each (N, I)."""
-    saved = run.saved
-    rows, lo, hi = saved.parity_observations, saved.data_low, saved.data_high  # (R,I), (I,), (I,)
-    mean, std, dim = saved.input_mean, saved.input_std, saved.input_dim
-    rng = np.random.default_rng(0)
-    extremes: list[NDArray[Any]] = [np.zeros((1, dim)), lo[None], hi[None], mean[None],
-                                    (mean - 10 * std)[None], (mean + 10 * std)[None]]
-    for value in (lo, hi, np.full(dim, 1e3), np.full(dim, -1e3), np.full(dim, 1e6),
-                  np.full(dim, -1e6)):
-        one_at_a_time = np.tile(mean, (dim, 1))  # (D, D): column j set to the value
-        one_at_a_time[np.arange(dim), np.arange(dim)] = value
-        extremes.append(one_at_a_time)
-    extremes.append(np.where(rng.random((64, dim)) < 0.5, lo, hi))  # corners of the data box
-    for magnitude in (1e3, 1e6):
-        extremes.append(np.full((2, dim), magnitude) * np.array([[1.0], [-1.0]]))
-        extremes.append(magnitude * rng.choice([-1.0, 1.0], size=(16, dim)))
-    return {"dataset": np.array(rows), "extreme": np.concatenate(extremes).astype(np.float32)}
-
-
-def parity_tolerance(run: TrainedRun, flavor: str) -> float:
-    """:data:`PARITY_TOLERANCE` in the output's units: float32 cannot do better than a few
-    1e-8 of the half range, so bounds wider than [-1, 1] widen it in proportion."""
-    if flavor_record(flavor).action_space == "unit":
-        return PARITY_TOLERANCE
-    half = float(np.max((run.saved.action_high - run.saved.action_low) / 2))
-    return PARITY_TOLERANCE * max(1.0, half)
-
-
-def check_parity(run: TrainedRun, built: BuiltModel, flavor: str,
-                 observations: dict[str, NDArray[np.float32]]) -> float:
-    """Max |onnxruntime - torch| over ``observations``; ParityError above the tolerance."""
-    import onnxruntime as ort
-
-    contract = flavor_record(flavor)
-    tolerance = parity_tolerance(run, flavor)
-    session = ort.InferenceSession(built.data, sess_options=session_options(1),
-                                   providers=["CPUExecutionProvider"])
-    worst, worst_at = 0.0, ""
-    for kind, obs in observations.items():
-        skills = np.arange(run.saved.skills)
-        if built.skill is None:  # every row under every skill
-            feed_obs, rows_skill = np.tile(obs, (run.saved.skills, 1)), np.repeat(skills, len(obs))
-        else:
-            feed_obs, rows_skill = obs, np.full(len(obs), built.skill)
-        unit = torch_reference(run, feed_obs)  # (Z, N, A)
-        expected = unit[rows_skill, np.arange(len(feed_obs))]  # (N, A)
-        if contract.action_space == "character":
-            low, high = run.saved.action_low, run.saved.action_high
-            expected = low + (expected + 1.0) / 2.0 * (high - low)
-        feeds: dict[str, NDArray[Any]] = {contract.obs_input: feed_obs}
-        if built.skill is None:
-            feeds[SKILL_INPUT] = rows_skill.astype(np.int64)
-        if contract.state_input:
-            feeds[contract.state_input] = np.zeros(len(feed_obs), dtype=np.float32)
-        got = session.run([contract.action_output], feeds)[0]  # (N, A)
-        diff = np.abs(got.astype(np.float64) - expected.astype(np.float64))
-        diff[~np.isfinite(diff)] = np.inf
-        if diff.max() > worst or not np.isfinite(diff.max()):
-            row = int(np.argmax(diff.max(axis=1)))
-            worst, worst_at = float(diff.max()), f"{kind} observations, row {row}"
-    if not worst <= tolerance:
-        raise ParityError(
-            f"parity check failed: {built.file}: max |onnxruntime - torch| = {worst:.3g} > "
-            f"{tolerance:g} (on {worst_at}); nothing was written"
-        )
-    return worst
-
-
 # -- the export -----------------------------------------------------------------------------
 def export(
     run_dir: Path | None = None,
@@ -394,9 +319,79 @@ def export(
     opset: int | None = None,
     flavor: str = "native",
     bundle: bool = False,
+    strict_parity: bool = False,
     runs_root: Path = Path("runs"),
 ) -> ExportResult:
-    """Export every skill of ``run_dir`` (default: the latest completed run) to ``out``."""
+    """Export every skill of ``run_dir`` (default: the latest completed run) to ``out``;
+    ``strict_parity``: far-out observations refuse the export too."""
+    opset = _checked_options(flavor, opset, bundle)
+    run_dir = latest_run(runs_root) if run_dir is None else run_dir
+    run = TrainedRun.from_run_dir(run_dir)
+    out = _out_folder(run_dir, out, flavor)
+    models = [build_model(run, z, flavor, opset) for z in range(run.saved.skills)]
+    if bundle:
+        models.append(build_model(run, None, flavor, opset))
+    observations = parity_observations(run)
+    parity = [check_parity(run, m, flavor, observations, strict_parity)
+              for m in models]  # before any write
+    result = ExportResult(out=out, run_dir=run_dir, flavor=flavor, opset=opset)
+    for model, figures in zip(models, parity):
+        result.files.append({
+            "file": model.file,
+            "sha256": hashlib.sha256(model.data).hexdigest(),
+            "bytes": len(model.data),
+            "skill": model.skill,
+            "parity": {name: figure.manifest() for name, figure in figures.items()},
+            "metadata": model.metadata,
+        })
+    result.parity_line = _parity_line(models, parity, parity_tolerance(run, flavor))
+    # the engine kit (or INTEGRATION.md) from the assets' own metadata, after the parity gate
+    kit = kit_files(flavor, models[0].metadata, [(m.file, m.skill) for m in models])
+    parity_record = {
+        "tolerance": parity_tolerance(run, flavor),
+        "atol_per_half_range": PARITY_ATOL,
+        "rtol_of_largest_output": PARITY_RTOL,
+        "in_range_margin": IN_RANGE_MARGIN,
+        "strict": strict_parity,
+        "observations": {k: len(v) for k, v in observations.items()},
+    }
+    manifest = _manifest(run, result, parity_record, kit)
+    # the whole export is written beside ``out`` and swapped in at the end: a failed write
+    # (a full disk, a file size limit) leaves the earlier export as it was
+    with replaced_folder(out, "export") as staging:
+        for model in models:
+            atomic_write_bytes(staging / model.file, model.data)
+        for name, text in sorted(kit.items()):
+            atomic_write_text(staging / name, text)
+        atomic_write_text(staging / MANIFEST,
+                          json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    result.kit = sorted(kit)
+    return result
+
+
+def _manifest(run: TrainedRun, result: ExportResult, parity: dict[str, Any],
+              kit: dict[str, str]) -> dict[str, Any]:
+    """``manifest.json``'s content: the export's provenance, how parity was checked, every
+    file's entry and the engine kit's files."""
+    return {
+        "npcskills.format_version": FORMAT_VERSION,
+        "npcskills.version": npcskills.__version__,
+        "format": "onnx",
+        "flavor": result.flavor,
+        "opset": result.opset,
+        "run_id": run.run_id,
+        "env": run.saved.env,
+        "env_id": run.env_id,
+        "skills": run.saved.skills,
+        "parity": parity,
+        "files": result.files,
+        "kit": [{"file": name, "sha256": hashlib.sha256(text.encode()).hexdigest()}
+                for name, text in sorted(kit.items())],
+    }
+
+
+def _checked_options(flavor: str, opset: int | None, bundle: bool) -> int:
+    """The opset to write (the flavor's default when None); UserError on options that clash."""
     contract = flavor_record(flavor)
     opset = contract.default_opset if opset is None else opset
     if not MIN_OPSET <= opset <= MAX_OPSET:
@@ -409,8 +404,12 @@ def export(
         )
     if bundle and opset < BUNDLE_MIN_OPSET:
         raise UserError(f"--bundle needs --opset {BUNDLE_MIN_OPSET} or higher (ScatterND)")
-    run_dir = latest_run(runs_root) if run_dir is None else run_dir
-    run = TrainedRun.from_run_dir(run_dir)
+    return opset
+
+
+def _out_folder(run_dir: Path, out: Path | None, flavor: str) -> Path:
+    """Where the export goes: ``out``, or the run's own folder for the flavor; a folder that is
+    not an earlier export (files but no manifest) is refused, since it is replaced whole."""
     if out is None:
         out = run_dir / ("onnx" if flavor == "native" else f"onnx-{flavor}")
     if out.exists() and not out.is_dir():
@@ -418,50 +417,17 @@ def export(
     if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
         raise UserError(f"{out}: holds files but no {MANIFEST}; an export replaces its whole "
                         "folder, so give a new or empty folder, or an earlier export's")
-    models = [build_model(run, z, flavor, opset) for z in range(run.saved.skills)]
-    if bundle:
-        models.append(build_model(run, None, flavor, opset))
-    observations = parity_observations(run)
-    parity = [check_parity(run, m, flavor, observations) for m in models]  # before any write
-    result = ExportResult(out=out, run_dir=run_dir, flavor=flavor, opset=opset)
-    for model, diff in zip(models, parity):
-        result.files.append({
-            "file": model.file,
-            "sha256": hashlib.sha256(model.data).hexdigest(),
-            "bytes": len(model.data),
-            "skill": model.skill,
-            "parity_max_abs_diff": diff,
-            "parity_tolerance": parity_tolerance(run, flavor),
-            "metadata": model.metadata,
-        })
-    # the engine kit (or INTEGRATION.md) from the assets' own metadata, after the parity gate
-    kit = kit_files(flavor, models[0].metadata, [(m.file, m.skill) for m in models])
-    manifest = {
-        "npcskills.format_version": FORMAT_VERSION,
-        "npcskills.version": npcskills.__version__,
-        "format": "onnx",
-        "flavor": flavor,
-        "opset": opset,
-        "run_id": run.run_id,
-        "env": run.saved.env,
-        "env_id": run.env_id,
-        "skills": run.saved.skills,
-        "parity": {
-            "tolerance_per_unit_half_range": PARITY_TOLERANCE,
-            "observations": {k: len(v) for k, v in observations.items()},
-        },
-        "files": result.files,
-        "kit": [{"file": name, "sha256": hashlib.sha256(text.encode()).hexdigest()}
-                for name, text in sorted(kit.items())],
-    }
-    # the whole export is written beside ``out`` and swapped in at the end: a failed write
-    # (a full disk, a file size limit) leaves the earlier export as it was
-    with replaced_folder(out, "export") as staging:
-        for model in models:
-            atomic_write_bytes(staging / model.file, model.data)
-        for name, text in sorted(kit.items()):
-            atomic_write_text(staging / name, text)
-        atomic_write_text(staging / MANIFEST,
-                          json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    result.kit = sorted(kit)
-    return result
+    return out
+
+
+def _parity_line(models: list[BuiltModel], parity: list[dict[str, SetParity]],
+                 tolerance: float) -> str:
+    """One line: the worst |diff| of each set over every file, against the tolerance, and
+    which far-out figures are over it (reported, not refused)."""
+    worst = {name: max(figures[name].max_abs_diff for figures in parity) for name in SETS}
+    over = [m.file for m, figures in zip(models, parity) if not figures["far_out"].passed]
+    far = ("far out " + (f"{worst['far_out']:.2g} over it on {', '.join(over)}: reported, "
+                         "not refused (--strict-parity refuses)" if over else
+                         f"{worst['far_out']:.2g} (reported)"))
+    return (f"parity max |onnxruntime - torch| (tolerance {tolerance:.2g}): dataset "
+            f"{worst['dataset']:.2g}, in range {worst['in_range']:.2g}, {far}")

@@ -291,8 +291,16 @@ def report_command(run_dir: Path) -> None:
     help="Tensor contract: " + "; ".join(f"{f.name}: {f.description}" for f in FLAVORS.values()),
 )
 @click.option("--bundle", is_flag=True, help="Also write one model of every skill (skill input).")
+@click.option(
+    "--strict-parity",
+    is_flag=True,
+    help="Refuse the export when far-out inputs (features at +-1e3, +-1e6) miss the parity "
+    "tolerance too; by default they are reported, and only the dataset's rows and their range "
+    "refuse.",
+)
 def export_command(
-    run_dir: Path | None, fmt: str, out: Path | None, opset: int | None, flavor: str, bundle: bool
+    run_dir: Path | None, fmt: str, out: Path | None, opset: int | None, flavor: str,
+    bundle: bool, strict_parity: bool,
 ) -> None:
     """Export the skills of a trained run as engine assets, after a parity check.
 
@@ -302,13 +310,13 @@ def export_command(
     from npcskills.exporters import backend
 
     export = backend(fmt)
-    result = export(run_dir, out, opset=opset, flavor=flavor, bundle=bundle)
+    result = export(run_dir, out, opset=opset, flavor=flavor, bundle=bundle,
+                    strict_parity=strict_parity)
     click.echo(f"exported {result.run_dir} ({result.flavor}, opset {result.opset}) to {result.out}")
     for entry in result.files:
-        click.echo(
-            f"  {entry['file']:<13} sha256 {entry['sha256'][:16]}  {entry['bytes']:>8} bytes  "
-            f"parity max |diff| {entry['parity_max_abs_diff']:.2g}"
-        )
+        click.echo(f"  {entry['file']:<13} sha256 {entry['sha256'][:16]}  "
+                   f"{entry['bytes']:>8} bytes")
+    click.echo(f"  {result.parity_line}")
     click.echo(f"  manifest.json lists them; npcskills.runtime.SkillSet.load('{result.out}')")
     if result.kit:
         click.echo(f"  integration: {', '.join(result.kit)} (start with INTEGRATION.md)")

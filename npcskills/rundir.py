@@ -89,7 +89,7 @@ class SavedPolicies:
     data_sha256: str
     parity_observations: NDArray[np.float32]  # (R, I) offline policy inputs, evenly spaced
     data_low: NDArray[np.float32]  # (I,) their per-column minimum
-    data_high: NDArray[np.float32]  # (I,) and maximum (the parity check's extremes)
+    data_high: NDArray[np.float32]  # (I,) and maximum (the parity check's in-range box)
     policy_features: tuple[str, ...] = ()  # (P,) what each policy reads per frame; () = all
     history: int = 1  # frames per input: I = history * P
     where: str = field(default=POLICIES, compare=False)  # for messages
@@ -114,6 +114,12 @@ class SavedPolicies:
                 f"{self.parity_observations.shape}, expected (R, {i})"
             )
         self.parity_observations.setflags(write=False)
+        for name in ("parity_observations", "data_low", "data_high"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise UserError(f"{self.where}: {name} holds non-finite values; not a file "
+                                "npcskills wrote")
+        if (self.data_low > self.data_high).any():
+            raise UserError(f"{self.where}: data_low is above data_high in some column")
         if len(self.kl_estimates) != self.skills:
             raise UserError(
                 f"{self.where}: {len(self.kl_estimates)} KL estimates for {self.skills} skills"

@@ -341,6 +341,8 @@ def test_cross_runtime_benchmark_matches_onnxruntime(run_dir: Path, tmp_path: Pa
     files = {(a["flavor"], a["file"]) for a in result["assets"]}
     assert ("native", "bundle.onnx") in files and ("mlagents", "skill_2.onnx") in files
     assert ("godot", "skill_0.onnx") in files and len(files) == 3 * 3 + 1
-    assert result["max_abs_diff"]["tract"] <= 1e-5
+    assert result["max_abs_diff"]["tract"] <= 1e-5  # the dataset's rows and their range
     assert result["max_abs_diff"]["openvino_f32"] <= 1e-5
+    far_out = result["max_abs_diff_far_out"]  # reported, as the export reports its own
+    assert all(0 <= far_out[name] < float("inf") for name in ("tract", "openvino_f32"))
     assert all(a["openvino_f32"]["precision"] == "f32" for a in result["assets"])

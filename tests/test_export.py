@@ -11,13 +11,15 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
 import torch
-from npcskills.exporters.onnx import export
+from npcskills.exporters import parity
+from npcskills.exporters.onnx import _normalise, export
 from npcskills.exporters.run import TrainedRun
 from test_training import write_config
 
@@ -132,7 +134,6 @@ def test_manifest_lists_every_file_with_its_sha256(native: Path) -> None:
     for name, entry in files.items():
         assert entry["sha256"] == hashlib.sha256((native / name).read_bytes()).hexdigest()
         assert entry["metadata"]["npcskills.format_version"] == "1"
-        assert entry["parity_max_abs_diff"] <= 1e-5
     assert manifest["parity"]["observations"]["dataset"] >= 1000
 
 
@@ -191,14 +192,13 @@ def test_godot_flavor_has_godot_rl_agents_tensors(run_dir: Path, tmp_path: Path)
 def test_a_failed_parity_check_writes_nothing_and_exits_1(
     run_cli: Run, run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import npcskills.exporters.onnx as backend
-
-    real = backend.torch_reference
-    monkeypatch.setattr(backend, "torch_reference", lambda run, obs: real(run, obs) + 3e-3)
+    real = parity.torch_reference
+    monkeypatch.setattr(parity, "torch_reference", lambda run, obs: real(run, obs) + 3e-3)
     out = tmp_path / "never"
     code, _, err = run_cli("export", "--run", str(run_dir), "--format", "onnx", "--out", str(out))
     assert code == 1
     assert "parity check failed" in err and "0.003" in err and "nothing was written" in err
+    assert "on dataset observations" in err
     assert len(err.strip().splitlines()) == 1
     assert not out.exists()
 
@@ -254,7 +254,8 @@ def test_other_opsets_build_and_check(run_dir: Path, opset: int) -> None:
     run = TrainedRun.from_run_dir(run_dir)
     built = build_model(run, None if opset >= 11 else 0, "native", opset)
     onnx.checker.check_model(onnx.load_from_string(built.data), full_check=True)
-    assert check_parity(run, built, "native", parity_observations(run)) <= 1e-5
+    figures = check_parity(run, built, "native", parity_observations(run))
+    assert figures["dataset"].max_abs_diff <= 1e-5 and figures["in_range"].max_abs_diff <= 1e-5
 
 
 def test_bounds_other_than_unit_are_scaled_inside_the_graph(run_dir: Path) -> None:
@@ -267,7 +268,10 @@ def test_bounds_other_than_unit_are_scaled_inside_the_graph(run_dir: Path) -> No
     built = build_model(run, 1, "native", 13)
     weights = {t.name for t in onnx.load_from_string(built.data).graph.initializer}
     assert "action_half_range" in weights
-    assert check_parity(run, built, "native", parity_observations(run)) <= 1e-5 * 5
+    figures = check_parity(run, built, "native", parity_observations(run))
+    # 1e-5 of the largest half range (5) and 1e-6 of the largest output (10)
+    assert figures["dataset"].tolerance == pytest.approx(5e-5 + 1e-5)
+    assert figures["dataset"].passed and figures["in_range"].passed
     session = ort.InferenceSession(built.data, providers=CPU)
     actions = session.run(["action"], {"obs": dataset_obs(run_dir)})[0]
     assert (actions >= [-2.0, 0.0]).all() and (actions <= [3.0, 10.0]).all()
@@ -288,3 +292,105 @@ def test_bundle_rows_with_an_invalid_skill_get_nan(native: Path) -> None:
     actions = session.run(["action"], {"obs": obs, "skill": np.array([0, 1, 7, -1])})[0]
     assert actions.shape == (4, 2)
     assert np.isfinite(actions[:2]).all() and np.isnan(actions[2:]).all()
+
+
+# -- the parity gate -------------------------------------------------------------------------
+def test_the_in_range_rows_span_the_data_box_and_its_margin(run_dir: Path) -> None:
+    run = TrainedRun.from_run_dir(run_dir)
+    sets = parity.parity_observations(run)
+    assert list(sets) == list(parity.SETS)
+    lo, hi = run.saved.data_low.astype(np.float64), run.saved.data_high.astype(np.float64)
+    margin = parity.IN_RANGE_MARGIN * (hi - lo)
+    rows = sets["in_range"].astype(np.float64)  # (N, 6)
+    assert (rows >= lo - margin - 1e-6).all() and (rows <= hi + margin + 1e-6).all()
+    assert (rows < lo).any(axis=0).all() and (rows > hi).any(axis=0).all()  # the margin is used
+    assert np.abs(sets["far_out"]).max(axis=1)[3:].min() >= 1e3  # after zeros, mean +- 10 std
+
+
+def _std_off(g: Any, run: TrainedRun, obs: str) -> str:
+    """A normalisation 0.1% off: obs_std * 1.001."""
+    x = g.op("Sub", [obs, g.const("obs_mean", run.saved.input_mean)], "obs_centred")
+    return g.op("Div", [x, g.const("obs_std", run.saved.input_std * 1.001)], "obs_normalised")
+
+
+def _no_tanh(g: Any, run: TrainedRun, contract: Any, mean: str) -> str:
+    return g.op("Identity", [mean], contract.action_output)  # the tanh dropped
+
+
+def _clipped_to_the_data(g: Any, run: TrainedRun, obs: str) -> str:
+    """Each input column clipped to the data's range first: wrong only outside the data."""
+    low = g.op("Max", [obs, g.const("data_low", run.saved.data_low)], "above_low")
+    clipped = g.op("Min", [low, g.const("data_high", run.saved.data_high)], "clipped")
+    return _normalise(g, run, clipped)
+
+
+@pytest.mark.parametrize("bug, patched, caught_on", [
+    ("_normalise", _std_off, "dataset"),
+    ("_action", _no_tanh, "dataset"),
+    ("_normalise", _clipped_to_the_data, "in-range"),
+], ids=["normalisation 0.1% off", "tanh dropped", "inputs clipped to the data"])
+def test_a_broken_graph_is_refused(
+    run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bug: str,
+    patched: Callable[..., str], caught_on: str,
+) -> None:
+    import npcskills.exporters.onnx as backend
+
+    monkeypatch.setattr(backend, bug, patched)
+    with pytest.raises(parity.ParityError, match=f"on {caught_on} observations") as caught:
+        export(run_dir, tmp_path / "never")
+    assert "nothing was written" in str(caught.value)
+    assert not (tmp_path / "never").exists()
+
+
+def test_a_far_out_only_difference_is_reported_and_refused_only_when_strict(
+    run_cli: Run, run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = parity.torch_reference
+
+    def off_far_out(run: TrainedRun, obs: np.ndarray) -> np.ndarray:
+        far = (np.abs(obs).max(axis=1) >= 1e3)[None, :, None]  # (1, B, 1)
+        return real(run, obs) + np.where(far, 3e-3, 0.0).astype(np.float32)
+
+    monkeypatch.setattr(parity, "torch_reference", off_far_out)
+    out = tmp_path / "export"
+    code, printed, err = run_cli("export", "--run", str(run_dir), "--format", "onnx",
+                                 "--out", str(out))
+    assert code == 0, err
+    assert "far out 0.003 over it on skill_0.onnx, skill_1.onnx, skill_2.onnx" in printed
+    assert "--strict-parity refuses" in printed
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["parity"]["strict"] is False
+    for entry in manifest["files"]:
+        far_out = entry["parity"]["far_out"]
+        assert far_out["pass"] is False and far_out["gates"] is False
+        assert far_out["max_abs_diff"] == pytest.approx(3e-3, abs=1e-5)
+        assert entry["parity"]["dataset"]["pass"] and entry["parity"]["in_range"]["pass"]
+    strict = tmp_path / "strict"
+    code, _, err = run_cli("export", "--run", str(run_dir), "--format", "onnx", "--out",
+                           str(strict), "--strict-parity")
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "0.003 > 1.1e-05 on far-out observations" in err and "(--strict-parity)" in err
+    assert not strict.exists()
+
+
+def test_the_manifest_has_every_sets_figures(run_dir: Path, native: Path) -> None:
+    manifest = json.loads((native / "manifest.json").read_text())
+    run = TrainedRun.from_run_dir(run_dir)
+    sets = parity.parity_observations(run)
+    assert manifest["parity"]["observations"] == {k: len(v) for k, v in sets.items()}
+    assert manifest["parity"]["tolerance"] == pytest.approx(1.1e-5)  # bounds [-1, 1]
+    assert manifest["parity"]["in_range_margin"] == parity.IN_RANGE_MARGIN
+    for entry in manifest["files"]:
+        figures = entry["parity"]
+        assert set(figures) == set(parity.SETS)
+        for kind, figure in figures.items():
+            assert figure["tolerance"] == manifest["parity"]["tolerance"]
+            assert figure["gates"] is (kind != "far_out")
+            assert figure["pass"] is (figure["max_abs_diff"] <= figure["tolerance"])
+        assert figures["dataset"]["pass"] and figures["in_range"]["pass"]
+    # the dataset figure is what the asset gives on the saved rows, recomputed here
+    rows = sets["dataset"]
+    got = SkillPolicy.load(native / "skill_1.onnx")(rows)
+    independent = float(np.abs(got - reference(run_dir, rows)[1]).max())
+    skill_1 = next(e for e in manifest["files"] if e["file"] == "skill_1.onnx")
+    assert independent == pytest.approx(skill_1["parity"]["dataset"]["max_abs_diff"], abs=1e-6)

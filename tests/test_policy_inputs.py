@@ -171,7 +171,8 @@ def test_the_asset_reads_the_policy_features_in_order(stacked_export: Path) -> N
     std = json.loads(policy.metadata["obs.std"])
     assert std[:4] == std[4:8] == std[8:]  # every frame normalised alike
     manifest = json.loads((stacked_export / "manifest.json").read_text())
-    assert all(f["parity_max_abs_diff"] <= 1e-5 for f in manifest["files"])
+    assert all(f["parity"][kind]["max_abs_diff"] <= 1e-5 and f["parity"][kind]["pass"]
+               for f in manifest["files"] for kind in ("dataset", "in_range"))
 
 
 def test_export_parity_with_history_3(stacked_run: Path, stacked_export: Path) -> None:

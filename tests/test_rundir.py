@@ -156,6 +156,12 @@ def test_saved_policies_check_themselves(run_dir: Path) -> None:
     wrong = dataclasses.replace(saved, hidden=(7,))
     with pytest.raises(UserError, match="policy weights do not fit"):
         wrong.network()
+    high = np.array(saved.data_high)
+    high[1] = np.inf  # the parity gate's in-range box would be unbounded
+    with pytest.raises(UserError, match="data_high holds non-finite values"):
+        dataclasses.replace(saved, data_high=high)
+    with pytest.raises(UserError, match="data_low is above data_high"):
+        dataclasses.replace(saved, data_low=np.array(saved.data_high) + 1)
 
 
 def test_the_network_describes_its_own_layers() -> None:
