@@ -208,7 +208,8 @@ def blocked_figures(run: LoadedRun, seed: int) -> dict[str, Any]:
         raise UserError(
             f"--blocked needs the runner (it places a blocker); this run is {run.character}"
         )
-    settings, per_skill = [], np.zeros(run.skills)
+    settings: list[dict[str, Any]] = []
+    per_skill = np.zeros(run.skills)
     for position in BLOCKER_POSITIONS:
         for radius in BLOCKER_RADII:
             kwargs = {"blocked": True, "blocker_position": position, "blocker_radius": radius}
