@@ -89,7 +89,7 @@ JOINTS = OBS_NAMES[2:8]
 """The default diversity features: the six joint angles, the legs' posture. The styles in the
 data (:func:`style_variants`) hold the expert's rhythm and shift each joint's bias, which
 moves the joints' mean angles by one to two offline standard deviations and the torso's
-height and pitch by under half of one (docs/evaluation.md, "A body we did not build")."""
+height and pitch by under half of one (docs/results/2026-12-15-halfcheetah-from-files.md)."""
 FLIP_ANGLE = math.pi / 2
 """A flip: the torso pitched past 90 degrees (issue 8)."""
 
@@ -427,15 +427,15 @@ def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.
         "policy_features": list(args.policy_features) if args.policy_features else None,
         "history": args.history, **sizes,
         # no gradient penalty on the state discriminator: with the default (10, a Lipschitz
-        # bound in normalised units) its logits spanned only about 2.5 between the expert's
-        # states and random play, the expert ratios put 33-44% of their weight on the expert's
-        # own episodes and the skills' forward speed fell to 0.1-0.5x; without it 90%
-        # (docs/evaluation.md, "A body we did not build", lists every setting tried)
+        # bound in normalised units) the expert ratios were too soft to single out the
+        # expert's own episodes, and the skills slowed
+        # (docs/results/2026-12-15-halfcheetah-from-files.md lists every setting tried)
         "gradient_penalty": 0.0,
         # each skill clones whole episodes in the shares its ratios give them: with per-row
-        # weights the skill that stays at the expert's episodes ran at 0.04-0.51x the expert
-        # at three training seeds, with episode weights every skill at 0.91-1.01x
-        # (docs/method.md, "Policy extraction"; `--set policy_episode_weights=false` undoes it)
+        # weights the skill that stays at the expert's episodes fell far below the expert's
+        # pace at each training seed, with episode weights no skill did
+        # (docs/results/2026-12-15-policy-extraction.md; `--set policy_episode_weights=false`
+        # undoes it)
         "policy_episode_weights": True,
     }
 

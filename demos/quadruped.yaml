@@ -24,6 +24,6 @@ skill_steps: 100
 policy_steps: 6000
 policy_hidden: [256, 256]
 lr_mu: 10.0
-# One skill's ratios concentrated on a few samples (effective sample size 3114 of 75k) and its
-# KL kept swinging around 1.1 epsilon; clipping log eta at +-5 settled every skill.
+# Without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
+# around 1.1 epsilon; clipping log eta at +-5 settled every skill (docs/results/2026-12-14-early-design-measurements.md).
 log_ratio_clip: 5.0

@@ -13,7 +13,8 @@ data:
   expert_seed: 1
 # The imitation constraint sees forward speed and progress towards the goal; the skill
 # discriminator sees the lateral position, so skills may differ in the route they take.
-# (The offline data's own KL to the expert, KL(d_O || d_E), measures about 0.35 here.)
+# (The offline data's own KL to the expert, KL(d_O || d_E): summary.json's
+# offline_kl_to_expert; measured: docs/results/2026-12-14-early-design-measurements.md.)
 expert_features: [vx, goal_dx]
 diversity_features: [y]
 hidden: [128, 128]

@@ -116,7 +116,8 @@ def _normalise(g: _Graph, run: TrainedRun, obs: str) -> str:
     """(obs - obs_mean) / obs_std, (B, I): each input column by its feature's statistics
     (the same for every frame of a stacked input). Sub and Div round exactly as torch's do, so the
     layers see bit-identical inputs (folding 1/obs_std into the first layer's weights, one
-    node fewer, moved the actions by up to 5e-5 on extreme inputs; docs/asset-format.md)."""
+    node fewer, moved the actions on far-out inputs:
+    docs/results/2026-12-14-engine-side-timings.md)."""
     x = g.op("Sub", [obs, g.const("obs_mean", run.saved.input_mean)], "obs_centred")
     return g.op("Div", [x, g.const("obs_std", run.saved.input_std)], "obs_normalised")
 
@@ -216,8 +217,8 @@ def _action(g: _Graph, run: TrainedRun, contract: Flavor, mean: str) -> str:
         return g.op("Tanh", [mean], contract.action_output)  # the scaling is the identity
     unit = g.op("Tanh", [mean], "action_unit")
     # low + (unit + 1) / 2 * (high - low) as unit @ diag(half range) + mid: one Gemm in
-    # onnxruntime, where Mul and Add with a broadcast (A,) cost ~20 us each at batch 1024
-    # (docs/asset-format.md); the off-diagonal zeros add exact zeros
+    # onnxruntime, where a Mul and an Add with a broadcast (A,) run row by row (measured:
+    # docs/results/2026-12-14-engine-side-timings.md); the off-diagonal zeros add exact zeros
     half = np.diag((run.saved.action_high - run.saved.action_low) / 2)  # (A, A)
     mid = (run.saved.action_high + run.saved.action_low) / 2  # (A,)
     scaled = g.op("MatMul", [unit, g.const("action_half_range", half)], "action_scaled")

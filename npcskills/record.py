@@ -40,7 +40,8 @@ WIDTH = 640
 LINE = 18  # px per text line
 DRAW_HZ = 25.0
 """Frames drawn per second at most: the walker and the quadruped step at 50 Hz, and a MuJoCo
-frame alone took about 80 ms here (2 shared cores), so every other step is drawn."""
+frame costs more than a step's time on 2 shared cores (measured:
+docs/results/2026-12-14-engine-side-timings.md), so every other step is drawn."""
 STATUS_LINES = 3
 
 

@@ -257,8 +257,8 @@ class SkillPolicy:
     ) -> NDArray[np.float32]:
         """One onnxruntime call through an IOBinding kept per thread and batch size: the
         observations are copied into a bound buffer and the action is written into a bound
-        one. For one observation inside the quadruped's demo loop that cost about a third
-        less than ``session.run`` (measured: 21-28 us against 28-43 us, on a loaded machine)."""
+        one. For one observation inside the quadruped's demo loop that cost less than
+        ``session.run`` (measured: docs/results/2026-12-14-engine-side-timings.md)."""
         bound = self._bound
         if getattr(bound, "rows", None) != rows:
             bound.obs = np.empty((rows, self.obs_dim), dtype=np.float32)  # (B, D)

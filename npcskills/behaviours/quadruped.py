@@ -166,8 +166,8 @@ class TrotController:
         self._yaw += float(obs[_YAW_RATE_INDEX]) * self._dt
         steer = min(max(self.params.heading_gain * (self._yaw - self.yaw_target), -0.5), 0.5)
         i = int(k * self._cycles_per_step * _TABLE_SIZE) % _TABLE_SIZE
-        # float32 throughout and few ufunc calls: each numpy call on a 12-vector costs about
-        # a microsecond, most of it call overhead.
+        # float32 throughout and few ufunc calls: a numpy call on a 12-vector is mostly call
+        # overhead (measured: docs/results/2026-12-14-engine-side-timings.md).
         out: Action = self._table[i] + steer * self._steer_table[i]
         if k < self._ramp_steps:
             w = k / self._ramp_steps

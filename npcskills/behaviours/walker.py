@@ -156,12 +156,13 @@ EXPERT_PARAMS = GaitParams()
 EXPERT: BehaviourFactory = gait(EXPERT_PARAMS)
 
 STYLES: dict[str, BehaviourFactory] = {
-    # Each style rides at its own height where it can (torso 0.417, 0.466, 0.506, 0.541 and
-    # 0.564 m in the demo's data: crouched, long stride, expert and high step, quick steps,
-    # tall), so the diversity features (torso height and pitch) can tell the styles apart. With
-    # long stride and quick steps at the expert's height, the skills blended four gaits of
-    # one posture, which the features could not separate and, without the phase clock, the
-    # policies could not follow (docs/method.md, "Policy extraction").
+    # Each style rides at its own height where it can (crouched lowest, then long stride, the
+    # expert and high step, quick steps, tall; the heights measured in the demo's data:
+    # docs/results/2026-12-15-walker-demo-config.md), so the diversity features (torso
+    # height and pitch) can tell the styles apart. With long stride and quick steps at the
+    # expert's height, the skills blended four gaits of one posture, which the features could
+    # not separate and, without the phase clock, the policies could not follow
+    # (docs/results/2026-12-15-policy-extraction.md).
     "crouched": gait(replace(EXPERT_PARAMS, height=0.38, stride=0.22, cadence=2.2)),
     "tall": gait(replace(EXPERT_PARAMS, height=0.51, stride=0.22, cadence=2.4)),
     "long_stride": gait(replace(EXPERT_PARAMS, height=0.43, stride=0.34, cadence=1.4)),

@@ -1,31 +1,7 @@
 """The quadruped: a MuJoCo 12-DOF four-legged robot in the spirit of Solo12.
 
-Model (``npcskills/assets/quadruped.xml``): a capsule torso on a free joint and four legs,
-FL, FR, HL, HR (front/hind, left/right), each with hip abduction (``haa``), hip flexion
-(``hfe``) and knee (``kfe``) hinges driven by position actuators with a torque limit. Only
-feet and torso touch the floor. Physics runs at 4 ms, five substeps per 20 ms control step
-(50 Hz).
-
-Observation features, in order (``observation_names``):
-
-- ``base_height``: torso height above the floor (m);
-- ``base_vx``, ``base_vy``: torso linear velocity in the heading frame (the world frame
-  turned by the torso's yaw), so ``base_vx`` is forward speed whatever the heading;
-- ``base_vz``: vertical velocity;
-- ``roll_rate``, ``pitch_rate``, ``yaw_rate``: angular velocity in the torso frame;
-- ``gravity_x``, ``gravity_y``, ``gravity_z``: the unit gravity vector in the torso frame
-  ((0, 0, -1) when level);
-- the 12 joint angles ``<leg>_<joint>_pos`` (rad), the 12 joint velocities ``..._vel``
-  and the 12 previous actions ``..._act``, legs in the order fl, fr, hl, hr;
-- ``phase_sin``, ``phase_cos``: a gait clock, ``2 pi time / gait_period``.
-
-Actions (``action_names``, ``fl_haa`` ... ``hr_kfe``) are in [-1, 1] and set joint targets
-``nominal + action * action_scale``, around the standing pose (haa 0, hfe 0.8, kfe -1.6).
-
-Reward: forward speed ``base_vx``. Episodes terminate on a fall: base lower than
-``FALL_HEIGHT`` or torso tilted more than 60 degrees. ``simulate`` is the physics alone
-(what the throughput benchmark times); ``step`` adds a cheap observation and info, so that
-collection runs at about 80% of the raw physics rate.
+Its sections (description, spaces, reward, start, end, arguments, version history) are in
+:class:`QuadrupedEnv`'s docstring, in the layout of Gymnasium's own MuJoCo environments.
 """
 
 from __future__ import annotations
@@ -59,7 +35,90 @@ _HIGH = np.full(12, 1.0, dtype=np.float32)
 
 
 class QuadrupedEnv(CharacterEnv):
-    """Solo12-like quadruped; reward and task metric: forward speed (m/s)."""
+    """Solo12-like quadruped; reward and task metric: forward speed (m/s).
+
+    ## Description
+
+    Model ``npcskills/assets/quadruped.xml``: a capsule torso (1.4 kg) on a free joint and
+    four legs, FL, FR, HL, HR (front/hind, left/right), each with hip abduction (``haa``),
+    hip flexion (``hfe``) and knee (``kfe``) hinges driven by position actuators (kp 20 N
+    m/rad, kv 0.5 N m s/rad, torque limit 4 N m). Only feet and torso touch the floor.
+    Physics runs at 4 ms, five substeps per 20 ms control step (50 Hz). ``simulate`` is the
+    physics alone (what the throughput benchmark times); ``step`` adds a cheap observation
+    and info (what that costs: docs/results/2026-12-14-engine-side-timings.md).
+
+    ## Action Space
+
+    ``Box(-1, 1, (12,), float32)``, in ``action_names`` order ``fl_haa, fl_hfe, fl_kfe,
+    fr_haa, ..., hr_kfe`` (legs fl, fr, hl, hr). Each is clipped to [-1, 1] and sets its
+    joint's target ``nominal + action * action_scale`` (rad), around the standing pose:
+
+    | joint | nominal (rad) | action_scale (rad) |
+    |---|---|---|
+    | ``haa`` | 0.0 | 0.5 |
+    | ``hfe`` | 0.8 | 1.2 |
+    | ``kfe`` | -1.6 | 1.2 |
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (48,), float32)``, in ``observation_names`` order:
+
+    | index | name | meaning | unit |
+    |---|---|---|---|
+    | 0 | ``base_height`` | torso height above the floor | m |
+    | 1 | ``base_vx`` | torso velocity, forward in the heading frame | m/s |
+    | 2 | ``base_vy`` | torso velocity, sideways in the heading frame | m/s |
+    | 3 | ``base_vz`` | torso vertical velocity | m/s |
+    | 4-6 | ``roll_rate``, ``pitch_rate``, ``yaw_rate`` | torso frame | rad/s |
+    | 7-9 | ``gravity_x``, ``gravity_y``, ``gravity_z`` | unit gravity, torso frame | 1 |
+    | 10-21 | ``<leg>_<joint>_pos`` | joint angles, in action order | rad |
+    | 22-33 | ``<leg>_<joint>_vel`` | joint velocities | rad/s |
+    | 34-45 | ``<leg>_<joint>_act`` | the previous step's action (clipped; 0 after a reset) | 1 |
+    | 46 | ``phase_sin`` | sin(2 pi time / ``gait_period``), a gait clock | 1 |
+    | 47 | ``phase_cos`` | cos of the same | 1 |
+
+    The heading frame is the world frame turned by the torso's yaw, so ``base_vx`` is forward
+    speed whatever the heading. The gravity vector is (0, 0, -1) when the torso is level.
+
+    ## Rewards
+
+    The reward of a step is ``base_vx`` (m/s; also ``info["reward_forward"]`` and
+    ``info["forward_speed"]``). The task metric is ``forward_speed``:
+    ``info["task_metric"]`` is the torso's world x displacement since the reset over the
+    elapsed time (m/s), the mean forward speed so far.
+
+    ## Starting State
+
+    The torso level at 0.25 m (feet just above the floor), at rest; the joints at the
+    standing pose plus noise uniform in [-``reset_noise``, ``reset_noise``] rad, their
+    velocities uniform in the same range in rad/s (``self.np_random``); the actuators'
+    targets at the standing pose.
+
+    ## Episode End
+
+    - Termination (a fall): ``base_height`` below ``FALL_HEIGHT`` (0.12 m; standing is
+      about 0.24 m) or the torso's up axis more than 60 degrees from the vertical.
+    - Truncation: after 500 steps (10 s), by Gymnasium's ``TimeLimit`` wrapper
+      (``max_episode_steps`` of the registered id, ``npcskills.envs``).
+
+    ## Arguments
+
+    ``gymnasium.make("npcskills/Quadruped-v0", **kwargs)`` (after ``import npcskills.envs``):
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``render_mode`` | ``None`` | ``"rgb_array"``: 320 x 240 px, the ``track`` camera |
+    | ``gait_period`` | ``0.4`` | seconds per cycle of the phase clock |
+    | ``reset_noise`` | ``0.05`` | half-width of the reset's noise (rad, rad/s) |
+
+    Frames are drawn with shadows and reflections off. The phase clock is in the
+    observation only: the physics does not read it.
+
+    ## Version History
+
+    - v0: the first version (commit bd6c260, 2026-12-14); unchanged since apart from class
+      attributes that name its style and speed features (6a48066, 2026-12-14).
+    """
 
     name: ClassVar[str] = "quadruped"
     observation_names: ClassVar[tuple[str, ...]] = (

@@ -1,25 +1,7 @@
 """The runner: a top-down character that crosses an arena from a start region to a goal.
 
-pymunk, no gravity. The character is a disc pushed by a force (the action, two numbers in
-[-1, 1] scaled to ``max_force``) against linear drag, so its top speed is
-``max_force / drag`` (2 m/s by default). Walls bound the arena; static circular obstacles
-are a constructor argument, and ``blocked=True`` puts one more (the *blocker*) on the
-straight line from the centre of the start region to the goal: the robustness experiment
-(``npcskills eval --blocked``, docs/evaluation.md) needs it. Observations do not show
-obstacles (neither did the expert's).
-
-Features: ``x, y`` (m, arena frame, origin at the lower-left corner), ``vx, vy`` (m/s),
-``goal_dx, goal_dy`` (goal centre minus position, m).
-The runner has no failure, so it never terminates: an episode ends by the time limit (as
-truncation), and a character that has reached the goal may stay there. The task metric is
-``goal_reached`` (0 or 1: its centre has entered the goal disc at some point), with the time
-it first did in ``info["time_to_goal"]`` (inf until then). The reward is the progress
-towards the goal (m) plus 1 on first arrival.
-
-Why not terminate at the goal: a terminal cuts an episode's discounted occupancy short, and
-the DICE ratios (docs/method.md) then move weight from goal-reaching episodes to the endless
-random ones: measured, the expert ratio of random play rose from 0.4 to 1.6 as training went
-on. A game's NPC that reaches its goal also waits there rather than vanishing.
+Its sections (description, spaces, reward, start, end, arguments, version history) are in
+:class:`RunnerEnv`'s docstring, in the layout of Gymnasium's own MuJoCo environments.
 """
 
 from __future__ import annotations
@@ -37,7 +19,92 @@ Circle = tuple[float, float, float]  # (x, y, radius) in metres
 
 
 class RunnerEnv(CharacterEnv):
-    """Cross the arena from the start region (left) to the goal disc (right)."""
+    """Cross the arena from the start region (left) to the goal disc (right).
+
+    ## Description
+
+    A disc (radius 0.25 m, mass 1 kg) in a walled 12 m x 8 m arena seen from above
+    (pymunk, no gravity), pushed by a force (the action) against linear drag, so its top
+    speed is ``max_force / drag`` (2 m/s by default). It starts in a region on the left,
+    centred at (1.2, 4.0) m, and the goal is a disc of radius 0.5 m centred at (11.0, 4.0) m.
+    Static circular obstacles are a constructor argument, and ``blocked=True`` puts one more
+    (the *blocker*) on the straight line from the centre of the start region to the goal:
+    the robustness experiment (``npcskills eval --blocked``, docs/evaluation.md) needs it.
+    Observations do not show obstacles (neither did the expert's).
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``, in ``action_names`` order:
+
+    | index | name | meaning | unit |
+    |---|---|---|---|
+    | 0 | ``force_x`` | force along x, as a fraction of ``max_force`` | 1 |
+    | 1 | ``force_y`` | force along y, as a fraction of ``max_force`` | 1 |
+
+    Each component is clipped to [-1, 1], and an action longer than 1 is scaled to length
+    1, so the force's magnitude is at most ``max_force`` (N) whatever its direction. The
+    force minus ``drag`` x velocity acts over 4 physics substeps per 0.05 s control step
+    (20 Hz).
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (6,), float32)``, in ``observation_names`` order:
+
+    | index | name | meaning | unit |
+    |---|---|---|---|
+    | 0 | ``x`` | position, arena frame, origin at the lower-left corner | m |
+    | 1 | ``y`` | position | m |
+    | 2 | ``vx`` | velocity | m/s |
+    | 3 | ``vy`` | velocity | m/s |
+    | 4 | ``goal_dx`` | goal centre's x minus ``x`` | m |
+    | 5 | ``goal_dy`` | goal centre's y minus ``y`` | m |
+
+    ## Rewards
+
+    The reward of a step is the progress towards the goal (the decrease of the distance
+    from the centre to the goal's centre, m; ``info["reward_progress"]``) plus 1 on the
+    step the centre first enters the goal disc. The task metric is ``goal_reached``:
+    ``info["task_metric"]`` is 1.0 from the first arrival on (``info["goal_reached"]``
+    True), 0.0 before; ``info["time_to_goal"]`` is the time of the first arrival in s (inf
+    until then).
+
+    ## Starting State
+
+    At rest, at the start region's centre plus an offset drawn uniformly from
+    [-0.4, 0.4] m x [-0.6, 0.6] m (``self.np_random``).
+
+    ## Episode End
+
+    - Termination: never. The runner has no failure, and a character that has reached the
+      goal may stay there. A terminal at the goal would cut an episode's discounted
+      occupancy short, and the DICE ratios (docs/method.md) then move weight from
+      goal-reaching episodes to the endless random ones (measured:
+      docs/results/2026-12-14-early-design-measurements.md). A game's NPC that reaches its
+      goal also waits there rather than vanishing.
+    - Truncation: after 200 steps (10 s), by Gymnasium's ``TimeLimit`` wrapper
+      (``max_episode_steps`` of the registered id, ``npcskills.envs``).
+
+    ## Arguments
+
+    ``gymnasium.make("npcskills/Runner-v0", **kwargs)`` (after ``import npcskills.envs``):
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``obstacles`` | ``()`` | static discs ``(x, y, radius)`` in m |
+    | ``blocked`` | ``False`` | add the blocker on the start-goal line |
+    | ``blocker_position`` | ``0.5`` | where on that line, as a fraction in (0, 1) |
+    | ``blocker_radius`` | ``0.8`` | the blocker's radius (m) |
+    | ``max_force`` | ``6.0`` | force at action length 1 (N) |
+    | ``drag`` | ``3.0`` | linear drag (N s/m) |
+    | ``render_mode`` | ``None`` | ``"rgb_array"``: 320 x 220 px frames with the recent path |
+
+    ## Version History
+
+    - v0: the first version (commit 8de45aa, 2026-12-14). Changed since without a new id:
+      the episode no longer terminates at the goal, and the +1 is paid on the first arrival
+      only (00fef69, 2026-12-14); frames draw the recent path (18732ad, 2026-12-14). The
+      observation and action names and their order have not changed.
+    """
 
     name = "runner"
     observation_names = ("x", "y", "vx", "vy", "goal_dx", "goal_dy")

@@ -1,35 +1,7 @@
 """The walker: a side-view articulated four-legged character on flat ground (pymunk, SI units).
 
-Body: a planar quadruped seen from the side. A box torso (0.7 m x 0.12 m, 8 kg) carries a
-hip 0.28 m from its centre at each end; two legs hang from each hip, a *left* (near) and a
-*right* (far) one, which move in the same plane but never touch each other. Each leg is a
-thigh and a shin (0.26 m each, 0.8 kg and 0.4 kg) ending in a round foot (radius 0.03 m,
-friction 1); the knees point forward (a bent knee moves the foot back from the thigh's
-line). Four legs rather than two because a planar body on one front and one hind leg has
-only one foot down whenever it steps, and tips over it; with four, a trot keeps a front and
-a hind foot on the ground at all times.
-
-The eight joints (hip and knee of each leg) are motorised: a PD torque, clipped to a torque
-limit, drives each one towards its target angle, recomputed at every physics substep (250 Hz
-physics, 50 Hz control); a ``RotaryLimitJoint`` bounds each joint to its range. The
-character's shapes share a ``ShapeFilter`` group, so its parts never collide with each other,
-only with the ground (a static segment from x = -20 m to 180 m whose top is y = 0).
-
-Features (``observation_names``), angles in radians, counter-clockwise positive (the
-character faces +x, so a positive pitch raises the nose):
-
-- ``torso_height`` (m, torso centre above the ground), ``torso_pitch``, ``torso_vx``,
-  ``torso_vy`` (m/s), ``torso_pitch_rate`` (rad/s);
-- for each joint (``front_left_hip``, ``front_left_knee``, ``front_right_hip``, ...,
-  ``hind_right_knee``), ``<joint>_angle`` (child body relative to parent: 0 is a thigh at
-  right angles below the torso, or a straight knee) and ``<joint>_vel`` (rad/s);
-- ``<leg>_foot_contact`` for each leg (0 or 1);
-- ``phase_sin``, ``phase_cos``: a gait clock, ``time * 2 pi / gait_period``.
-
-Actions: one per joint, in [-1, 1], mapped linearly onto the joint's range as the PD target.
-The reward is the forward velocity of the torso; the episode terminates on a fall (torso
-too low, pitched too far, or touching the ground). The task metric is ``forward_speed``, the
-mean forward speed so far (torso x displacement over elapsed time).
+Its sections (description, spaces, reward, start, end, arguments, version history) are in
+:class:`WalkerEnv`'s docstring, in the layout of Gymnasium's own MuJoCo environments.
 """
 
 from __future__ import annotations
@@ -74,7 +46,98 @@ KNEE = (-2.4, 0.0, 250.0, 3.0, 50.0)
 
 
 class WalkerEnv(CharacterEnv):
-    """Walk forward (+x) on flat ground without falling."""
+    """Walk forward (+x) on flat ground without falling.
+
+    ## Description
+
+    A planar quadruped seen from the side (pymunk, gravity 9.81 m/s^2). A box torso
+    (0.7 m x 0.12 m, 8 kg) carries a hip 0.28 m from its centre at each end; two legs hang
+    from each hip, a *left* (near) and a *right* (far) one, which move in the same plane but
+    never touch each other. Each leg is a thigh and a shin (0.26 m each, 0.8 kg and 0.4 kg)
+    ending in a round foot (radius 0.03 m, friction 1); the knees point forward (a bent knee
+    moves the foot back from the thigh's line). Four legs rather than two because a planar
+    body on one front and one hind leg has only one foot down whenever it steps, and tips
+    over it; with four, a trot keeps a front and a hind foot on the ground at all times.
+    The character's shapes share a ``ShapeFilter`` group, so its parts never collide with
+    each other, only with the ground (a static segment from x = -20 m to 180 m whose top is
+    y = 0). Angles are in radians, counter-clockwise positive; the character faces +x, so a
+    positive pitch raises the nose.
+
+    ## Action Space
+
+    ``Box(-1, 1, (8,), float32)``, one per joint, in ``action_names`` order:
+    ``front_left_hip, front_left_knee, front_right_hip, front_right_knee, hind_left_hip,
+    hind_left_knee, hind_right_hip, hind_right_knee``. Each is clipped to [-1, 1] and
+    mapped linearly onto its joint's range as the target angle of a PD torque
+    ``kp (target - angle) - kd rate``, clipped to the joint's torque limit and recomputed at
+    every physics substep (5 substeps per 0.02 s control step: 250 Hz physics, 50 Hz
+    control); a ``RotaryLimitJoint`` bounds each joint to its range:
+
+    | joint | range (rad) | kp (N m/rad) | kd (N m s/rad) | torque limit (N m) |
+    |---|---|---|---|---|
+    | hip | [-1.3, 1.3] | 250 | 6 | 60 |
+    | knee | [-2.4, 0] | 250 | 3 | 50 |
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (27,), float32)``, in ``observation_names`` order:
+
+    | index | name | meaning | unit |
+    |---|---|---|---|
+    | 0 | ``torso_height`` | torso centre above the ground | m |
+    | 1 | ``torso_pitch`` | torso angle | rad |
+    | 2 | ``torso_vx`` | torso centre's forward velocity | m/s |
+    | 3 | ``torso_vy`` | torso centre's vertical velocity | m/s |
+    | 4 | ``torso_pitch_rate`` | torso angular velocity | rad/s |
+    | 5, 7, ..., 19 | ``<joint>_angle`` | child body relative to parent | rad |
+    | 6, 8, ..., 20 | ``<joint>_vel`` | that angle's rate | rad/s |
+    | 21-24 | ``<leg>_foot_contact`` | 1 when the foot is on the ground, else 0 | 1 |
+    | 25 | ``phase_sin`` | sin(2 pi time / ``gait_period``), a gait clock | 1 |
+    | 26 | ``phase_cos`` | cos of the same | 1 |
+
+    The joints come in action order, each as ``<joint>_angle, <joint>_vel``
+    (``front_left_hip_angle, front_left_hip_vel, front_left_knee_angle, ...``); the legs in
+    the order ``front_left, front_right, hind_left, hind_right``. A joint angle of 0 is a
+    thigh at right angles below the torso, or a straight knee. A foot is on the ground when
+    its centre is at most its radius + 4 mm above it.
+
+    ## Rewards
+
+    The reward of a step is ``torso_vx`` (m/s; also ``info["reward_forward"]`` and
+    ``info["forward_speed"]``). The task metric is ``forward_speed``:
+    ``info["task_metric"]`` is the torso's x displacement since the reset over the elapsed
+    time (m/s), the mean forward speed so far; ``info["torso_x"]`` is the torso's x (m).
+
+    ## Starting State
+
+    Standing level on all four feet: each leg's hip at 0.55 rad and knee at -1.1 rad, each
+    angle plus noise uniform in [-0.05, 0.05] rad, the torso raised until the lowest foot is
+    1 mm above the ground, and every body moving forward at one speed drawn uniformly from
+    [-0.05, 0.05] m/s (``self.np_random``).
+
+    ## Episode End
+
+    - Termination (a fall): ``torso_height`` below 0.15 m, ``|torso_pitch|`` above 0.9 rad,
+      or the bottom of the torso's bounding box within 2 mm of the ground (y = 0).
+    - Truncation: after 500 steps (10 s), by Gymnasium's ``TimeLimit`` wrapper
+      (``max_episode_steps`` of the registered id, ``npcskills.envs``).
+
+    ## Arguments
+
+    ``gymnasium.make("npcskills/Walker-v0", **kwargs)`` (after ``import npcskills.envs``):
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``gait_period`` | ``0.5`` | seconds per cycle of the phase clock |
+    | ``render_mode`` | ``None`` | ``"rgb_array"``: 320 x 240 px frames that follow the torso |
+
+    The phase clock is in the observation only: the physics does not read it.
+
+    ## Version History
+
+    - v0: the first version (commit bd6c260, 2026-12-14); unchanged since apart from class
+      attributes that name its style and speed features (6a48066, 2026-12-14).
+    """
 
     name = "walker"
     leg_names: tuple[str, ...] = tuple(leg for leg, _ in LEGS)

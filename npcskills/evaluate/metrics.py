@@ -27,8 +27,8 @@ def knn_kl(p: NDArray[np.floating], q: NDArray[np.floating], k: int = 1) -> floa
     """Estimate KL(P || Q) from samples p (n, d) ~ P and q (m, d) ~ Q.
 
     k = 1 by default: larger k lowers the variance but biases the estimate downwards where Q
-    is narrower than P (measured on two 2-D Gaussians with KL 2.37, 4000 samples each:
-    1.94 with k = 1, 1.68 with k = 5).
+    is narrower than P (measured on two 2-D Gaussians:
+    docs/results/2026-12-14-early-design-measurements.md).
 
     D = d/n * sum_i log(nu_k(i) / rho_k(i)) + log(m / (n - 1)), with rho_k(i) the distance from
     p_i to its k-th neighbour among the other p, nu_k(i) its k-th neighbour among q.

@@ -117,13 +117,11 @@ def multiplier_step(mu: Tensor, error: Tensor, lr: float, scale: Tensor | float 
 
     The Lagrangian's own gradient in mu is sigma'(mu) (phi - epsilon). Its factor sigma'(mu)
     vanishes at both ends, so a weight that reached 0.01 or 0.99 stays there for many
-    iterations whatever the KL does (measured on the walker demo, 18 iterations: a skill held
-    at w 0.97-0.99 from iteration 4 to the end with KL 0.01-0.03 from iteration 6, another at
-    w 0.05-0.09 and KL 1.21-1.28 for the last 5). The step here fixes
-    that factor at sigma'(0) = 1/4, a preconditioned step with the same fixed point
-    (phi = epsilon); the error is scaled by epsilon and bounded, so that one spike of the KL
-    (9 nats at epsilon 1, seen in an early iteration) moves mu by at most lr / 4; ``scale``
-    [Z] is each skill's step size (:func:`step_scale`).
+    iterations whatever the KL does (measured on the walker demo:
+    docs/results/2026-12-15-multiplier-step.md). The step here fixes that factor at
+    sigma'(0) = 1/4, a preconditioned step with the same fixed point (phi = epsilon); the
+    error is scaled by epsilon and bounded, so that one spike of the KL moves mu by at most
+    lr / 4; ``scale`` [Z] is each skill's step size (:func:`step_scale`).
     """
     return mu + lr * 0.25 * scale * error
 
@@ -135,9 +133,9 @@ STEP_SHRINK, STEP_GROW = 0.5, 1.2
 def step_scale(scale: Tensor, error: Tensor, last_error: Tensor | None) -> Tensor:
     """Each skill's multiplier step size, in (0, 1]: halved when its error changed sign since
     the last iteration (the step overshot the boundary), else grown by 1.2 up to 1. A skill
-    whose KL jumps between far below and far above epsilon from one weight to the next
-    (measured on the walker and quadruped demos: 0.1 <-> 4 nats at epsilon 1) otherwise
-    swings between the two for ever."""
+    whose KL jumps between far below and far above epsilon from one weight to the next (as
+    on the walker and quadruped demos: docs/results/2026-12-15-multiplier-step.md)
+    otherwise swings between the two for ever."""
     if last_error is None:
         return scale
     flipped = error * last_error < 0

@@ -4,9 +4,9 @@ The full passes (ratios, rewards, KL estimates) allocate and free megabyte-sized
 chunk after chunk. glibc's malloc serves a block that large by mmap and returns it on free,
 but only until the first such free: from then on it raises its mmap threshold to that block's
 size (up to 32 MiB) and serves later blocks from the heap, where a mix of sizes fragments it
-and the freed memory is never handed back. Measured with ``benchmarks/big_data.py``'s
-configuration on a 2M-row memory-mapped dataset: peak RssAnon 3.29 GB with the dynamic
-threshold, 0.68 GB with a fixed one; the process's own arrays are the same in both.
+and the freed memory is never handed back. On ``benchmarks/big_data.py``'s configuration a
+fixed threshold kept the peak resident memory far lower, with the process's own arrays
+the same (measured: docs/results/2026-12-15-big-data-heap.md).
 
 Fixing the threshold (``mallopt(M_MMAP_THRESHOLD, ...)`` turns the dynamic adjustment off)
 keeps every block of at least ``THRESHOLD`` bytes out of the heap. Minibatch tensors stay

@@ -2,13 +2,12 @@
 keeps the task in the character's simulator and moves most like its own ratios.
 
 Weighted BC fits the same weighted data about equally well offline from any start and at
-any late step, yet closed-loop behaviour differs widely between such fits. Measured on the
-walker demo's ratios (docs/method.md, "Policy extraction"): refitting the policies with
-another seed moved one skill's forward speed from 0.54 +- 0.43 to 0.86 +- 0.01, and the
-snapshots of one fit at 3000, 4000, 5000 and 6000 steps gave another skill 0.93, 0.91, 0.69
-and 0.87. Rolling the snapshots out picks among fits the offline loss cannot tell apart.
-On the demos' final trainings it did not help (docs/method.md, "Policy extraction"), so it is
-off by default and in the demos.
+any late step, yet closed-loop behaviour differs widely between such fits (on the walker
+demo's ratios, between fit seeds and between snapshots of one fit:
+docs/results/2026-12-15-policy-extraction.md).
+Rolling the snapshots out picks among fits the offline loss cannot tell apart. On the
+demos' final trainings it did not help (the same report), so it is off by default and in the
+demos.
 
 The rule, per skill, over :data:`SNAPSHOT_FRACTIONS` of ``policy_steps``, E episodes each:
 
