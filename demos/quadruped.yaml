@@ -9,6 +9,6 @@ features:
   expert: [base_vx, base_vy, yaw_rate]
   diversity: [base_height, gravity_x, gravity_y]
 ratios:
-  # one skill's ratios concentrated on a few samples and its KL swung about its budget
-  # without a clip (docs/method.md, "Policy extraction")
+  # without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
+  # about its budget (docs/results/2026-12-14-early-design-measurements.md)
   log_ratio_clip: 5.0

@@ -1,6 +1,7 @@
 # The walker: 5 gaits that keep the expert's forward speed but differ in body height and
 # posture, with policies that do not read the scripted gait's phase clock (a studio's logs
-# have no such column). Every key not here takes its default.
+# have no such column). Every key not here takes its default. What this config measured, and
+# what each setting was chosen against: docs/results/2026-12-15-walker-demo-config.md.
 character: walker
 epsilon: 1.5
 data:

@@ -1,7 +1,7 @@
 """Export backends, by format name (installed as ``npcskills.exporters``).
 
 ``npcskills export --format NAME`` looks NAME up in :data:`FORMATS` and calls the backend's
-``export`` function with the trained run (:mod:`npcskills.exporters.run`) and the options.
+``export`` function with the completed run (:class:`npcskills.rundir.CompletedRun`) and the options.
 Backends load lazily: importing this package imports neither torch nor onnx, so the CLI
 stays fast.
 """
