@@ -17,6 +17,9 @@ from npcskills import __version__
 from npcskills.errors import NpcskillsError, UserError
 from npcskills.flavors import FLAVORS
 
+MAX_EPISODES = 1000
+"""The most episodes per skill ``eval`` and ``demo`` run (the sweep's --eval-episodes bound):
+a billion was accepted, and ran for ever."""
 ORDER_OF_WORK = (
     "Order of work: init -> collect -> validate -> train -> eval -> report -> export -> demo"
 )
@@ -122,6 +125,7 @@ def collect_command(
     (an OUT without a suffix is written as a memory-mapped folder of .npy arrays)
     """
     from npcskills.data.collect import collect, dataset_to_traces
+    from npcskills.data.npyfolder import check_replaceable
     from npcskills.envs import character_class
     from npcskills.fileio import ensure_writable
 
@@ -133,6 +137,8 @@ def collect_command(
             f"{out}: the output must end in "
             + (".npz or .csv" if state_only else ".npz, or have no suffix (a memory-mapped folder)")
         )
+    if suffix == "":
+        check_replaceable(out)  # before minutes of collection, and again when it is written
     ensure_writable(out.parent / f"{out.name}.npz" if suffix == "" else out)
     dataset, summary = collect(env, behaviour, episodes, seed, progress=not quiet)
     if state_only:
@@ -222,7 +228,8 @@ def train_command(
 
 @cli.command("eval")
 @click.argument("run_dir", type=click.Path(path_type=Path))
-@click.option("--episodes", default=10, show_default=True, type=click.IntRange(min=2))
+@click.option("--episodes", default=10, show_default=True,
+              type=click.IntRange(min=2, max=MAX_EPISODES))
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option(
     "--baseline",
@@ -316,7 +323,8 @@ def export_command(
 
 @cli.command("demo")
 @click.argument("export_dir", type=click.Path(path_type=Path))
-@click.option("--episodes", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--episodes", default=3, show_default=True,
+              type=click.IntRange(min=1, max=MAX_EPISODES))
 @click.option("--gif", type=click.Path(dir_okay=False, path_type=Path), help="Write a GIF here.")
 @click.option("--blocked", is_flag=True, help="Runner only: a blocker on the straight path.")
 def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: bool) -> None:
@@ -353,8 +361,10 @@ def demo_command(export_dir: Path, episodes: int, gif: Path | None, blocked: boo
     type=click.Path(dir_okay=False, path_type=Path),
     help="Replay this input log headless instead of opening a window.",
 )
+@click.option("--force", is_flag=True, help="Replace OUT and its input log if they exist.")
 def record_command(
-    character: str, out: Path, episodes: int | None, seed: int | None, inputs: Path | None
+    character: str, out: Path, episodes: int | None, seed: int | None, inputs: Path | None,
+    force: bool,
 ) -> None:
     """Play CHARACTER in a window (keyboard or gamepad) and write the states as traces.
 
@@ -367,7 +377,7 @@ def record_command(
     os.environ.setdefault("MUJOCO_GL", "egl")  # the quadruped's frames; before mujoco loads
     from npcskills.record import record, summary
 
-    session, log = record(character, out, episodes, seed, inputs)
+    session, log = record(character, out, episodes, seed, inputs, force)
     click.echo(summary(session))
     if session.log.episodes:
         click.echo(f"wrote {out}" + (f" and {log}" if log else ""))

@@ -10,6 +10,16 @@ was there before is kept.
 
 Paths read from files (a manifest's entries, an evaluation's pictures) go through
 :func:`inside`, which keeps them inside their folder.
+
+No file is written through a symbolic link: an atomic write renames over the link (the
+link is replaced, its target never opened), and the files opened in place (``train.log``,
+``train.lock``) are opened with ``O_NOFOLLOW`` (:func:`open_appending`,
+:func:`open_lock_file`), so a link planted in a run folder is refused in one line instead
+of truncating or growing the file it points at. The files a folder's reader must find
+inside it (a run's, an export's, a dataset folder's) are opened the same way
+(:func:`open_for_reading` with ``follow=False``). Every open is non-blocking and checks
+that it got a regular file, so a named pipe or a device is named as what it is instead of
+hanging the command (:func:`not_a_file`).
 """
 
 from __future__ import annotations
@@ -20,10 +30,11 @@ import hashlib
 import math
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, BinaryIO
 
 from npcskills.errors import UserError
 
@@ -195,7 +206,117 @@ def finite_for_json(value: Any) -> Any:
 def file_sha256(path: str | os.PathLike[str]) -> str:
     """sha256 of a file's bytes, read in 1 MiB blocks."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_for_reading(path) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+# -- opening files in place: no link followed, nothing but a regular file ----------------------
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+_KINDS = (
+    (stat.S_ISDIR, "is a folder, not a file"),
+    (stat.S_ISFIFO, "is a named pipe (FIFO), not a file"),
+    (stat.S_ISCHR, "is a character device, not a file"),
+    (stat.S_ISBLK, "is a block device, not a file"),
+    (stat.S_ISSOCK, "is a socket, not a file"),
+)
+
+
+def _kind(mode: int) -> str | None:
+    """What a file of ``mode`` is, for a message; None for a regular file."""
+    for test, words in _KINDS:
+        if test(mode):
+            return words
+    return None if stat.S_ISREG(mode) else "is not a regular file"
+
+
+def not_a_file(path: str | os.PathLike[str], missing: str = "no such file") -> str | None:
+    """Why ``path`` cannot be read as a file, in words (``missing`` when nothing is there,
+    "is a named pipe (FIFO), not a file", "is a symbolic link that loops"), or None for a
+    regular file (a link to one included). Never opens it, so a FIFO cannot hang the caller."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        words = _open_error(Path(path), exc, follow=True)
+        return missing if words == "no such file" else words
+    return _kind(mode)
+
+
+def _open_error(path: Path, exc: OSError, follow: bool) -> str:
+    if exc.errno == errno.ELOOP:
+        if not follow and os.path.islink(path):
+            return ("is a symbolic link; npcskills opens the files of its folders only in "
+                    "place, never through a link (remove the link)")
+        return "is a symbolic link that loops (or a chain of links too long to follow)"
+    if exc.errno == errno.ENOENT:
+        return "no such file" if not os.path.islink(path) else "is a link to nothing (dangling)"
+    if exc.errno == errno.ENOTDIR:
+        return "no such file (a part of the path is not a folder)"
+    if exc.errno == errno.EISDIR:
+        return "is a folder, not a file"
+    if exc.errno == errno.ENXIO:  # O_WRONLY | O_NONBLOCK on a FIFO without a reader
+        return "is a named pipe (FIFO), not a file"
+    reason = os_error_reason(exc)
+    return reason or (exc.strerror or str(exc))
+
+
+def _open_regular(path: Path, flags: int, follow: bool, mode: int = 0o644) -> int:
+    """``os.open`` with ``O_NONBLOCK`` (a FIFO does not hang it), ``O_NOFOLLOW`` unless
+    ``follow``, and the result checked to be a regular file; UserError naming the path."""
+    if not follow and not _NOFOLLOW and os.path.islink(path):  # Windows: no O_NOFOLLOW
+        raise UserError(f"{short_path(path)}: {_open_error(path, OSError(errno.ELOOP, ''), False)}")
+    try:
+        fd = os.open(path, flags | _NONBLOCK | _CLOEXEC | (0 if follow else _NOFOLLOW), mode)
+    except OSError as exc:
+        raise UserError(f"{short_path(path)}: {_open_error(path, exc, follow)}") from None
+    kind = _kind(os.fstat(fd).st_mode)
+    if kind is not None:
+        os.close(fd)
+        raise UserError(f"{short_path(path)}: {kind}")
+    if _NONBLOCK:
+        import fcntl
+
+        fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~_NONBLOCK)
+    return fd
+
+
+def open_for_reading(path: str | os.PathLike[str], *, follow: bool = True) -> BinaryIO:
+    """``path`` opened for reading in binary: a regular file (a FIFO, a device or a folder
+    is refused in one line naming it), and with ``follow=False`` not a symbolic link (the
+    files a folder's reader must find inside that folder)."""
+    fd = _open_regular(Path(path), os.O_RDONLY, follow)
+    return os.fdopen(fd, "rb")
+
+
+def open_appending(path: str | os.PathLike[str]) -> IO[str]:
+    """A UTF-8 text file opened for appending (made if missing), never through a link."""
+    fd = _open_regular(Path(path), os.O_WRONLY | os.O_APPEND | os.O_CREAT, follow=False)
+    return os.fdopen(fd, "a", encoding="utf-8")
+
+
+def open_lock_file(path: str | os.PathLike[str]) -> int:
+    """The file descriptor of a lock file opened read-write (made if missing), never
+    through a link: a lock planted as a link to another file would truncate it."""
+    return _open_regular(Path(path), os.O_RDWR | os.O_CREAT, follow=False)
+
+
+def real_folder(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` if it is a folder and not a symbolic link (a folder inside one the tool
+    owns, such as a sweep's ``runs/``: a link there would send the writes elsewhere);
+    UserError naming ``what`` otherwise. A missing folder is fine: it will be made."""
+    path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise UserError(f"{short_path(path)}: {what} cannot be read ({exc.strerror})") from None
+    if stat.S_ISLNK(mode):
+        raise UserError(f"{short_path(path)}: {what} is a symbolic link; npcskills writes "
+                        "only into the folder itself (remove the link)")
+    if not stat.S_ISDIR(mode):
+        raise UserError(f"{short_path(path)}: {what} {_kind(mode) or 'is not a folder'}")
+    return path

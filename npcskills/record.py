@@ -10,11 +10,18 @@ same code, so the same bytes.
 Keys: Esc (gamepad B) discards the episode being played and starts the next one; Enter
 (gamepad Start) ends it early and keeps it; closing the window (gamepad Back) ends the
 session: the finished episodes are kept and written, the unfinished one is dropped.
+
+A live session needs a display: where SDL finds none and falls back to a video driver that
+shows nothing (``dummy``, ``offscreen``), it is refused in one line naming ``--inputs``
+(a session "played" there is the time limit of zero input). The traces and the input log
+of an earlier session are never replaced without ``--force``.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +49,9 @@ DRAW_HZ = 25.0
 """Frames drawn per second at most: the walker and the quadruped step at 50 Hz, and a MuJoCo
 frame alone took about 80 ms here (2 shared cores), so every other step is drawn."""
 STATUS_LINES = 3
+HEADLESS_DRIVERS = ("dummy", "offscreen")
+"""SDL video drivers that show nothing: a live session on one is refused, unless the user
+asked for it by name (``SDL_VIDEODRIVER``; the tests do, and post their keys)."""
 
 
 @dataclass(frozen=True)
@@ -250,6 +260,15 @@ class Window:
                 f"npcskills record: cannot open a window ({exc}); replay a session headless "
                 "with --inputs FILE"
             ) from None
+        driver = pygame.display.get_driver()
+        asked = os.environ.get("SDL_VIDEODRIVER", "").strip().lower()
+        if driver in HEADLESS_DRIVERS and asked != driver:
+            pygame.quit()
+            raise UserError(
+                f"npcskills record: no display to play on (SDL fell back to its '{driver}' "
+                "video driver, which shows nothing); record where there is a screen, or "
+                "replay a session headless with --inputs FILE"
+            )
         pygame.display.set_caption(f"npcskills record {character}")
         self._font = pygame.font.Font(None, 22)
         self._keys = key_help(axes)
@@ -274,6 +293,21 @@ class Window:
         pg.display.flip()
 
 
+def check_display() -> None:
+    """Refuse a live session where there is no display, before SDL starts (it prints its
+    own complaints, then falls back to a driver that shows nothing): on Linux and the BSDs
+    one of DISPLAY (X11) or WAYLAND_DISPLAY must be set, unless ``SDL_VIDEODRIVER`` names a
+    driver. The driver SDL picks is checked again when the window opens (:class:`Window`)."""
+    if os.environ.get("SDL_VIDEODRIVER") or sys.platform in ("win32", "darwin"):
+        return
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UserError(
+            "npcskills record: no display to play on (neither DISPLAY nor WAYLAND_DISPLAY is "
+            "set); record where there is a screen, or replay a session headless with "
+            "--inputs FILE"
+        )
+
+
 def play(
     character: str,
     episodes: int,
@@ -287,6 +321,7 @@ def play(
     ``realtime=False`` does not wait for the control rate.
     """
     check_options(episodes, seed)
+    check_display()
     pg = _pygame()
     sim = EpisodeSim(character, render=True)
     axes = sim.steering.axes
@@ -356,20 +391,33 @@ def record(
     episodes: int | None,
     seed: int | None,
     inputs: Path | None,
+    force: bool = False,
     **live: Any,
 ) -> tuple[Session, Path | None]:
     """The command: a live session, or a replay of ``inputs``; writes what it kept.
+    Files already there (an earlier session's traces or input log) are kept unless
+    ``force``: a mistyped command must not replace a session that took a person minutes.
 
     Returns the session and where its input log went (None for a replay, whose log exists)."""
     envs.character_class(character)
     if out.suffix.lower() not in (".csv", ".npz"):
         raise UserError(f"{out}: the traces must end in .csv or .npz")
+    log_out = None if inputs is not None else log_path_for(out)
+    if log_out is not None and inputs is None and log_out.resolve() == out.resolve():
+        raise UserError(f"{out}: the traces and the input log would be the same file")
+    if not force:
+        for path in (out, log_out):
+            if path is not None and os.path.lexists(path):
+                raise UserError(f"{path}: already exists (an earlier session?); give another "
+                                "-o, or --force to replace it")
     ensure_writable(out)
     if inputs is not None:
+        if inputs.resolve() == out.resolve():
+            raise UserError(f"{out}: is the input log being replayed")
         session = replay(character, inputs, episodes, seed)
         write(session, out, None)
         return session, None
-    log_out = log_path_for(out)
+    assert log_out is not None
     ensure_writable(log_out)
     session = play(character, 5 if episodes is None else episodes, seed or 0, **live)
     if session.log.episodes:

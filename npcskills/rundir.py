@@ -18,7 +18,11 @@ module (a test patches file opening to hold every other module to that). Layout:
 - ``train.lock``     held (``flock``) by the one process training the run, with its pid
 
 Every file is checked where it is read: a tampered or truncated one is one line naming it
-(:class:`~npcskills.errors.UserError`), never a traceback or a loop.
+(:class:`~npcskills.errors.UserError`), never a traceback or a loop. JSON is read through
+:mod:`npcskills.untrusted` (bounded in size, depth and integers), and every file is opened
+in place: a symbolic link planted in a run folder is refused, never read through or written
+through (``train.lock`` and ``train.log`` are opened with ``O_NOFOLLOW``; the rest is
+written by renaming over the destination).
 
 ``RUN_FORMAT`` is stored in ``policies.pt``; runs from before it existed fail to load with
 one line saying so.
@@ -31,15 +35,25 @@ import io
 import json
 import math
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_bytes, atomic_write_text, file_sha256
+from npcskills.fileio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    file_sha256,
+    not_a_file,
+    open_appending,
+    open_for_reading,
+    open_lock_file,
+)
+from npcskills.untrusted import loads_json, read_bytes, read_json, read_text
 
 if TYPE_CHECKING:
     from npcskills.train.config import TrainConfig
@@ -55,6 +69,8 @@ SUMMARY = "summary.json"
 LOCK = "train.lock"
 EVAL_DIR = "eval"
 TRACE_SUFFIXES = (".npz", ".csv")
+CONFIG_MAX_BYTES = 1024 * 1024
+SUMMARY_MAX_BYTES = 16 * 1024 * 1024
 RUN_FORMAT = 2
 """2: ``policies.pt`` carries ``run_format`` and the parity sample; ``ratios.npz`` exists."""
 PARITY_ROWS = 2000
@@ -97,7 +113,8 @@ class SavedPolicies:
     def __post_init__(self) -> None:
         if not self.policy_features:  # runs from before policy_features read every feature
             object.__setattr__(self, "policy_features", tuple(self.observation_names))
-        unknown = [n for n in self.policy_features if n not in self.observation_names]
+        names = set(self.observation_names)
+        unknown = [n for n in self.policy_features if n not in names]
         if unknown or self.history < 1:
             raise UserError(f"{self.where}: policy_features {unknown} are not observation "
                             f"names, or history {self.history} < 1")
@@ -288,7 +305,10 @@ def torch_load(path: Path) -> Any:
     import torch
 
     try:
-        return torch.load(path, weights_only=True)
+        with open_for_reading(path, follow=False) as f:
+            return torch.load(f, weights_only=True)
+    except UserError:
+        raise
     except pickle.UnpicklingError as exc:
         if "Weights only load failed" in str(exc):
             raise UserError(f"{path}: holds pickled Python objects, which npcskills does not "
@@ -377,8 +397,11 @@ class CompletedRun:
         if not isinstance(expected, str):
             raise UserError(f"{where}_sha256 is missing (a run from before npcskills checked "
                             "its traces); train the run again")
-        if not path.is_file():
+        problem = not_a_file(path)
+        if problem == "no such file":
             raise UserError(f"{where}: {name[:200]}: no such file (moved since training?)")
+        if problem is not None:
+            raise UserError(f"{where}: {name[:200]}: {problem}; not read")
         found = file_sha256(path)
         if found != expected:
             raise UserError(f"{where}: {name[:200]} is not the file this run trained on "
@@ -387,10 +410,11 @@ class CompletedRun:
 
     def ratios(self) -> Ratios:
         path = self.path / RATIOS
-        if not path.is_file():
+        if not os.path.lexists(path):
             raise UserError(f"{self.path}: not a completed run directory (no {RATIOS})")
         try:
-            with np.load(path, allow_pickle=False) as f:
+            with open_for_reading(path, follow=False) as raw, \
+                    np.load(raw, allow_pickle=False) as f:
                 ratios = Ratios(
                     f["log_eta"], f["log_eta_expert"], f["log_eta_absorbing"],
                     f["log_eta_expert_absorbing"], int(f["absorbing_count"]),
@@ -412,17 +436,14 @@ def read_summary(run_dir: Path) -> dict[str, Any]:
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: no such run directory")
     path = run_dir / SUMMARY
-    if not path.is_file():
+    if not os.path.lexists(path):
         hint = (
             " (training did not finish: resume it with npcskills train --resume)"
             if (run_dir / CHECKPOINT).exists()
             else ""
         )
         raise UserError(f"{run_dir}: not a completed run, {SUMMARY} is missing{hint}")
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UserError(f"{path}: not valid JSON ({exc})") from None
+    summary = read_json(path, follow=False)
     if not isinstance(summary, dict):
         raise UserError(f"{path}: expected a JSON object, got a {type(summary).__name__}")
     if summary.get("status") != "completed":
@@ -432,10 +453,11 @@ def read_summary(run_dir: Path) -> dict[str, Any]:
 
 def read_config_text(run_dir: Path) -> str:
     path = run_dir / CONFIG
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise UserError(f"{run_dir}: not a run directory (no {CONFIG})")
+    data = read_bytes(path, CONFIG_MAX_BYTES, follow=False)
     try:
-        return path.read_bytes().decode("utf-8")  # bytes, so config_sha256 is the file's
+        return data.decode("utf-8")  # bytes, so config_sha256 is the file's
     except UnicodeDecodeError:
         raise UserError(f"{path}: not UTF-8 text") from None
 
@@ -447,7 +469,7 @@ def load_completed(run_dir: Path) -> CompletedRun:
     summary = read_summary(run_dir)
     config_text = read_config_text(run_dir)
     policies_path = run_dir / POLICIES
-    if not policies_path.is_file():
+    if not os.path.lexists(policies_path):
         raise UserError(f"{run_dir}: not a completed run directory (no {POLICIES})")
     policies = SavedPolicies.from_payload(policies_path, torch_load(policies_path))
     policies.network()  # the weights fit the names and hidden sizes, or one line says not
@@ -461,15 +483,21 @@ def load_completed(run_dir: Path) -> CompletedRun:
 
 
 def latest_run(root: Path = Path("runs")) -> Path:
-    """The most recent completed run under ``root`` (by summary.json mtime, then name)."""
+    """The most recent completed run under ``root`` (by summary.json mtime, then name). A
+    run whose summary cannot be read (a folder, a pipe, a link, a tampered file) is skipped
+    with a warning line on stderr naming it: one odd folder must not stop every export."""
     candidates = []
-    for summary in root.glob(f"*/{SUMMARY}") if root.is_dir() else []:
+    for summary in sorted(root.glob(f"*/{SUMMARY}")) if root.is_dir() else []:
         try:
-            status = json.loads(summary.read_text(encoding="utf-8")).get("status")
-        except (OSError, ValueError, AttributeError):
+            content = read_json(summary, SUMMARY_MAX_BYTES, follow=False)
+            status = content.get("status") if isinstance(content, dict) else None
+            stamp = os.lstat(summary).st_mtime
+        except (UserError, OSError) as exc:
+            print(f"warning: skipped {summary.parent} in the search for the latest run: "
+                  f"{str(exc).removeprefix(str(summary) + ': ')}", file=sys.stderr)
             continue
         if status == "completed" and (summary.parent / POLICIES).is_file():
-            candidates.append((summary.stat().st_mtime, summary.parent.name, summary.parent))
+            candidates.append((stamp, summary.parent.name, summary.parent))
     if not candidates:
         raise UserError(f"no completed run under {root}/; give one with --run RUN_DIR")
     return max(candidates)[2]
@@ -481,19 +509,18 @@ def read_metrics(run_dir: Path, skills: int | None = None) -> list[dict[str, flo
     skills; a line that is not is one error naming it (the file is written atomically, so a
     bad line was put there by hand)."""
     path = run_dir / METRICS
-    if not path.is_file():
+    if not os.path.lexists(path):
         return []
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise UserError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    text = read_text(path, follow=False)
     needed = {"iteration", "train/skill_accuracy", "train/expert_accuracy"}
     needed |= {f"train/{k}/{z}" for z in range(skills or 0) for k in ("kl", "imitation_weight")}
     rows = []
     for number, line in enumerate(text.splitlines(), start=1):
         try:
-            row = json.loads(line)
-        except ValueError:
+            row = loads_json(line, f"{path}: line {number}")
+        except UserError as exc:
+            if "not valid JSON" not in str(exc):
+                raise
             raise UserError(f"{path}: line {number} is not JSON: {line[:60]!r}") from None
         if not isinstance(row, dict) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in row.values()
@@ -529,6 +556,11 @@ def checkpoint_path(run_dir: Path) -> Path:
 
 def log_path(run_dir: Path) -> Path:
     return run_dir / LOG
+
+
+def open_log(path: Path) -> IO[str]:
+    """``train.log`` opened for appending, never through a link planted in its place."""
+    return open_appending(path)
 
 
 def write_config(run_dir: Path, config: TrainConfig) -> None:
@@ -568,7 +600,7 @@ def save_checkpoint(run_dir: Path, checkpoint: Checkpoint) -> None:
 def load_checkpoint(run_dir: Path) -> Checkpoint:
     """The last checkpoint, its fields' types checked (the trainer checks its own state)."""
     path = run_dir / CHECKPOINT
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise UserError(f"{path}: missing")
     state = torch_load(path)
     if not isinstance(state, dict) or not isinstance(state.get("trainer"), dict):
@@ -602,11 +634,7 @@ class RunLock:
         except ImportError:  # Windows: no flock, no lock (docs/training.md)
             return self
         while True:
-            try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-            except OSError as exc:
-                raise UserError(f"{self.path}: cannot create the run lock "
-                                f"({exc.strerror or exc})") from None
+            fd = open_lock_file(self.path)  # never through a link: it truncates the file
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:

@@ -25,7 +25,7 @@ happens then: ``"warn"`` (the default) warns once per asset, ``"raise"`` refuses
 
 from __future__ import annotations
 
-import json
+import os
 import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
@@ -37,9 +37,10 @@ import onnxruntime as ort
 from numpy.typing import NDArray
 
 from npcskills.errors import UserError
-from npcskills.fileio import file_sha256, inside
+from npcskills.fileio import file_sha256, inside, not_a_file
 from npcskills.flavors import FLAVORS
 from npcskills.stacking import ObservationHistory
+from npcskills.untrusted import loads_json, read_json
 
 FORMAT_VERSION = "1"
 """``npcskills.format_version`` of the assets this runtime reads (and the exporter writes)."""
@@ -84,6 +85,11 @@ HISTORY_KEYS: tuple[str, ...] = ("obs.history", "obs.frame_names")
 the input and each frame's feature names. An older asset has neither: it reads as one frame
 of ``obs.names``."""
 
+
+MAX_NPCS = 1_000_000
+"""The most NPCs one controller keeps a history for (its stack is NPCs x history x frame)."""
+MANIFEST_MAX_BYTES = 16 * 1024 * 1024
+"""The largest manifest read (one of 64 skills with their metadata is about 200 kB)."""
 
 MAX_THREADS = 256
 """The most intra-op threads a session may ask for. onnxruntime starts every thread up front
@@ -173,8 +179,9 @@ class SkillPolicy:
         path = Path(path)
         options = session_options(threads)  # the bound, before any file is opened
         _nonfinite(nonfinite)
-        if not path.is_file():
-            raise UserError(f"{path}: no such file")
+        problem = not_a_file(path)
+        if problem is not None:
+            raise UserError(f"{path}: {problem}")
         try:
             session = ort.InferenceSession(
                 str(path), sess_options=options, providers=["CPUExecutionProvider"]
@@ -323,15 +330,21 @@ class SkillController:
         self.observation_names = (
             tuple(observation_names) if observation_names is not None else self.frame_names
         )
-        missing = [n for n in self.frame_names if n not in self.observation_names]
+        position = _distinct(where, "observation_names", self.observation_names)
+        _distinct(where, "the policy's frame names", self.frame_names)
+        missing = [n for n in self.frame_names if n not in position]
         if missing:
-            raise UserError(f"{where}: the observations have no {', '.join(missing)} "
-                            f"(the policy reads {', '.join(self.frame_names)})")
-        self.columns = np.array([self.observation_names.index(n) for n in self.frame_names],
+            raise UserError(f"{where}: the observations have no {', '.join(missing[:5])} "
+                            f"(the policy reads {', '.join(self.frame_names[:20])})")
+        self.columns = np.array([position[n] for n in self.frame_names],
                                 dtype=np.int64)  # (P,)
+        if isinstance(npcs, bool) or not isinstance(npcs, (int, np.integer)) \
+                or not 0 <= npcs <= MAX_NPCS:
+            raise UserError(f"{where}: npcs must be an integer from 0 to {MAX_NPCS}, "
+                            f"got {npcs!r}")
         self.where = where
         self._act = act
-        self._history = ObservationHistory(npcs, history, len(self.frame_names))
+        self._history = ObservationHistory(int(npcs), history, len(self.frame_names))
 
     @property
     def history(self) -> int:
@@ -343,8 +356,29 @@ class SkillController:
 
     def reset(self, npcs: Sequence[int] | NDArray[np.integer[Any]] | None = None) -> None:
         """Start the episode again for every NPC (``npcs`` None) or those listed: their
-        history is zero-filled."""
-        self._history.reset(npcs)
+        history is zero-filled. Indices are integers in ``0..npcs-1``: -1 is not the last
+        NPC, and 0.5 is not NPC 0 (each is refused with UserError)."""
+        self._history.reset(None if npcs is None else self._indices(npcs, unique=False))
+
+    def _indices(
+        self, npcs: Sequence[int] | NDArray[np.integer[Any]], unique: bool
+    ) -> NDArray[np.int64]:
+        """``npcs`` as int64 NPC indices, each checked: an integer (not a float or a bool),
+        in ``0..npcs-1`` (no counting from the end), and with ``unique`` listed once."""
+        given = np.asarray(npcs)
+        if given.size and given.dtype.kind not in "iu":
+            raise UserError(f"{self.where}: NPC indices must be integers, got {given.dtype} "
+                            "(a float index is not rounded, a bool is not an index)")
+        index = given.astype(np.int64).reshape(-1)  # (B,)
+        if index.size and (index.min() < 0 or index.max() >= self.npcs):
+            bad = int(index[(index < 0) | (index >= self.npcs)][0])
+            raise UserError(f"{self.where}: NPC indices must be in 0..{self.npcs - 1}, got {bad} "
+                            "(a negative index does not count from the end)")
+        if unique and len(np.unique(index)) != len(index):
+            values, counts = np.unique(index, return_counts=True)
+            raise UserError(f"{self.where}: NPC {int(values[counts > 1][0])} is listed twice "
+                            "in one call (one observation per NPC)")
+        return index
 
     def __call__(
         self, obs: NDArray[np.floating[Any]],
@@ -361,12 +395,10 @@ class SkillController:
         if x.ndim != 2 or x.shape[1] != width:
             raise UserError(f"{self.where}: observations of shape {tuple(np.shape(obs))}; the "
                             f"controller takes (B, {width}) ({', '.join(self.observation_names)})")
-        index = None if npcs is None else np.asarray(npcs, dtype=np.int64).reshape(-1)
+        index = None if npcs is None else self._indices(npcs, unique=True)
         rows = self.npcs if index is None else len(index)
         if rows != len(x):
             raise UserError(f"{self.where}: {len(x)} observations for {rows} NPCs")
-        if index is not None and index.size and (index.min() < 0 or index.max() >= self.npcs):
-            raise UserError(f"{self.where}: NPC indices must be in 0..{self.npcs - 1}")
         stacked = self._history.push(x[:, self.columns], index)  # (B, history * P)
         out = self._act(stacked) if skills is None else self._act(stacked, skills)
         return out[0] if single else out
@@ -394,10 +426,10 @@ class SkillSet:
         session_options(threads)  # the bounds, before any file is opened
         _nonfinite(nonfinite)
         path = directory / MANIFEST
-        if not path.is_file():
+        if not os.path.lexists(path):
             raise UserError(f"{directory}: no {MANIFEST} (not an npcskills export folder)")
+        manifest = read_json(path, MANIFEST_MAX_BYTES, follow=False)
         try:
-            manifest = json.loads(path.read_text(encoding="utf-8"))
             version = manifest["npcskills.format_version"]
             entries = manifest["files"]
         except (ValueError, KeyError, TypeError) as exc:
@@ -412,8 +444,10 @@ class SkillSet:
         bundle = None
         for i, entry in enumerate(entries):
             file = inside(directory, entry.get("file"), f"{path}: files[{i}].file")
-            if not file.is_file():
-                raise UserError(f"{file}: listed in {MANIFEST} but missing")
+            problem = not_a_file(file)
+            if problem is not None:
+                raise UserError(f"{file}: listed in {MANIFEST} but "
+                                + ("missing" if problem == "no such file" else problem))
             if file_sha256(file) != entry.get("sha256"):
                 raise UserError(f"{file}: sha256 differs from {MANIFEST} (changed or corrupted)")
             policy = SkillPolicy.load(file, threads=threads, nonfinite=nonfinite)
@@ -467,8 +501,10 @@ class SkillSet:
 
 def _json(where: str, meta: dict[str, str], key: str) -> Any:
     try:
-        return json.loads(meta[key])
-    except ValueError:
+        return loads_json(meta[key], f"{where}: metadata '{key}'")
+    except UserError as exc:
+        if "not valid JSON" not in str(exc):
+            raise
         value = meta[key][:80]
         raise UserError(f"{where}: metadata '{key}' is not valid JSON: {value!r}") from None
 
@@ -489,6 +525,18 @@ def _floats(where: str, meta: dict[str, str], key: str) -> NDArray[np.float32]:
         raise UserError(f"{where}: metadata '{key}' must be a JSON list of numbers, got "
                         f"{meta[key][:80]!r}")
     return np.asarray(value, dtype=np.float32)
+
+
+def _distinct(where: str, what: str, names: Sequence[str]) -> dict[str, int]:
+    """Each name's position; UserError naming the first that is given twice (a dict, so a
+    100,000-name list is checked in linear time)."""
+    position: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if name in position:
+            raise UserError(f"{where}: {what} names {name!r:.80} twice (columns "
+                            f"{position[name]} and {i})")
+        position[name] = i
+    return position
 
 
 def _nonfinite(value: str) -> str:

@@ -1,4 +1,4 @@
-"""The bad, extreme and hostile inputs of issue 9, as one table the fuzz test walks.
+"""The bad, extreme and hostile inputs of issues 9 and 27, as one table the fuzz test walks.
 
 Each :class:`Case` is a command line (``{dir}`` is the folder :func:`make_inputs` filled),
 the exit status it must give and words its first line must hold. A new command is held to
@@ -9,12 +9,15 @@ run the same table against another checkout (the "before" column of the issue's 
 from __future__ import annotations
 
 import json
+import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from npcskills.data.collect import collect, dataset_to_traces
+from npcskills.data.dataset import OfflineDataset
 
 TINY = [
     "skills=2",
@@ -39,6 +42,7 @@ class Case:
     code: int
     words: tuple[str, ...]  # each in the first line (stderr's for errors, else stdout's)
     slow: bool = False  # needs a subprocess (a crash in the old code would take pytest down)
+    timeout: int | None = None  # a subprocess with this limit (the old code hung on it)
 
 
 def _train(*sets: str) -> tuple[str, ...]:
@@ -52,6 +56,12 @@ def _validate(*args: str) -> tuple[str, ...]:
 
 LONG_NAME = "n" * 300
 LONG_PATH = "/".join(["d" * 200] * 23)  # 4.6 kB
+DEEP = "[" * 5000 + "]" * 5000  # JSON and YAML nested 5000 levels (Python's parsers recurse)
+BIG_INT = "1" * 5000  # an integer of 5000 digits (Python refuses str -> int past 4300)
+
+
+def _record(log: str) -> tuple[str, ...]:
+    return ("record", "runner", "-o", "{dir}/replayed.csv", "--inputs", f"{{dir}}/{log}")
 
 CASES: tuple[Case, ...] = (
     # -- config bounds: refused when the config is read, before any work ---------------------
@@ -133,6 +143,57 @@ CASES: tuple[Case, ...] = (
     Case("validate no config", ("validate",), 2, ("CONFIG", "--dataset")),
     Case("validate missing", _validate("--dataset", "{dir}/nothing.npz"), 2,
          ("nothing.npz", "no such file")),
+    # -- issue 27: JSON and YAML bounded in depth and integer length (were tracebacks) -------
+    Case("config nested 5000 deep", ("train", "{dir}/deep.yaml"), 2,
+         ("deep.yaml", "nested deeper than 64")),
+    Case("config with a 5000-digit integer", ("train", "{dir}/bigint.yaml"), 2,
+         ("bigint.yaml", "integer of 5000")),
+    Case("--set value nested 5000 deep", _train(f"hidden={DEEP}"), 2,
+         ("--set hidden", "nested deeper than 64")),
+    Case("npz metadata nested 5000 deep", _train("data.dataset={dir}/deep_meta.npz"), 2,
+         ("deep_meta.npz", "'metadata'", "nested deeper than 64")),
+    Case("npz metadata with a 5000-digit integer", _train("data.dataset={dir}/bigint_meta.npz"),
+         2, ("bigint_meta.npz", "integer of 5000 digits")),
+    Case("dataset folder metadata.json nested 5000 deep",
+         _train("data.dataset={dir}/deep_folder"), 2, ("metadata.json", "nested deeper")),
+    Case("input log nested 5000 deep", _record("deep.inputs.json"), 2,
+         ("deep.inputs.json", "nested deeper than 64")),
+    Case("input log with a 5000-digit seed", _record("bigint.inputs.json"), 2,
+         ("bigint.inputs.json", "integer of 5000 digits")),
+    # -- issue 27: what a path is, named (a FIFO was "no such file", or hung a read) ---------
+    Case("config is a named pipe", ("train", "{dir}/fifo.yaml"), 2,
+         ("fifo.yaml", "named pipe (FIFO)")),
+    Case("config is a symbolic link loop", ("train", "{dir}/loop.yaml"), 2,
+         ("loop.yaml", "symbolic link that loops")),
+    Case("config is a device", ("train", "/dev/null"), 2, ("/dev/null", "character device")),
+    Case("traces are a named pipe", _validate("--traces", "{dir}/fifo.csv"), 2,
+         ("fifo.csv", "named pipe (FIFO)")),
+    Case("input log is a named pipe", _record("fifo.inputs.json"), 2,
+         ("fifo.inputs.json", "named pipe (FIFO)")),
+    Case("dataset folder array is a link out of it", _train("data.dataset={dir}/link_folder"),
+         2, ("observations.npy", "symbolic link")),
+    # -- issue 27: memory-mapped arrays read as what they are -------------------------------
+    Case("dataset folder array truncated", _train("data.dataset={dir}/cut_folder"), 2,
+         ("observations.npy", "truncated", "its header says")),
+    Case("dataset folder array with a 20 kB header", _train("data.dataset={dir}/header_folder"),
+         2, ("observations.npy", "header is longer than 10000 bytes")),
+    # -- issue 27: bounds ------------------------------------------------------------------
+    Case("control_dt 1e-320", _train("data.dataset={dir}/dt_tiny.npz", *TINY), 2,
+         ("dt_tiny.npz", "control_dt", "[0.0001, 3600]", "1e-320")),
+    Case("action bound 1e39", _train("data.dataset={dir}/bound_huge.npz", *TINY), 2,
+         ("bound_huge.npz", "action_low", "at most 1e+09")),
+    Case("episode ids 2^63-1 and 2^63-2 in a CSV (merged)", _validate("--traces",
+                                                                       "{dir}/id_big.csv"),
+         2, ("id_big.csv", "episode id", "2^53")),
+    Case("episode ids 1e30 in a dataset", _train("data.dataset={dir}/id_huge.npz"), 2,
+         ("id_huge.npz", "episode_ids", "2^53")),
+    Case("eval --episodes 1000000000", ("eval", "{dir}/adir", "--episodes", "1000000000"), 2,
+         ("--episodes", "1000000000", "2<=x<=1000")),
+    Case("demo --episodes 1000000000", ("demo", "{dir}/adir", "--episodes", "1000000000"), 2,
+         ("--episodes", "1000000000", "1<=x<=1000")),
+    # -- issue 27: the duplicate-name check is linear (20k names took 8.8 s, 100k ~220 s) ----
+    Case("a CSV of 100,006 columns", _validate("--traces", "{dir}/wide.csv"), 1,
+         ("warning", "wide.csv", "f19 and 99980 more"), timeout=120),
 )
 
 
@@ -153,6 +214,70 @@ def _csv(path: Path, header: list[str], rows: np.ndarray, sep: str = ",", bom: b
         if blank and i % 7 == 0:
             lines.append("")
     path.write_text(("\ufeff" if bom else "") + "\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _npz_with_metadata_text(path: Path, base: Path, text: str) -> None:
+    with np.load(base, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files if k != "metadata"}
+    np.savez(path, **arrays, metadata=np.array(text))
+
+
+def _npz_with_arrays(path: Path, base: Path, **changes: np.ndarray) -> None:
+    with np.load(base, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    np.savez(path, **{**arrays, **changes})
+
+
+def _npy_with_header(path: Path, array: np.ndarray, pad: int) -> None:
+    """``array`` as a version 2.0 ``.npy`` whose header is padded by ``pad`` spaces."""
+    header = (f"{{'descr': '{array.dtype.str}', 'fortran_order': False, 'shape': "
+              f"{array.shape}, }}" + " " * pad + "\n").encode("latin1")
+    path.write_bytes(b"\x93NUMPY\x02\x00" + struct.pack("<I", len(header)) + header
+                     + np.ascontiguousarray(array).tobytes())
+
+
+def _issue_27_inputs(folder: Path) -> None:
+    """The files of issue 27's rows: deep and huge JSON and YAML, pipes, links, cut arrays."""
+    d = folder / "d.npz"
+    (folder / "deep.yaml").write_text(f"hidden: {DEEP}\n")
+    (folder / "bigint.yaml").write_text(f"seed: {BIG_INT}\n")
+    _npz_with_metadata_text(folder / "deep_meta.npz", d, DEEP)
+    meta = json.loads(str(np.load(d, allow_pickle=False)["metadata"]))
+    text = json.dumps(meta)
+    _npz_with_metadata_text(folder / "bigint_meta.npz", d,
+                            text.replace(f'"seed": {meta["seed"]}', f'"seed": {BIG_INT}'))
+    _write_dataset(folder / "dt_tiny.npz", d, control_dt=1e-320)
+    _write_dataset(folder / "bound_huge.npz", d, action_low=[-1e39, -1e39])
+    ids = np.load(d, allow_pickle=False)["episode_ids"].astype(np.float64)
+    _npz_with_arrays(folder / "id_huge.npz", d, episode_ids=ids * 1e30)
+    dataset = OfflineDataset.load(d)
+    for name in ("deep_folder", "cut_folder", "header_folder", "link_folder"):
+        dataset.save(folder / name)
+    (folder / "deep_folder" / "metadata.json").write_text(DEEP)
+    obs = folder / "cut_folder" / "observations.npy"
+    obs.write_bytes(obs.read_bytes()[: obs.stat().st_size // 2])
+    _npy_with_header(folder / "header_folder" / "observations.npy",
+                     np.asarray(dataset.observations), 20_000)
+    outside = folder / "observations_elsewhere.npy"
+    os.replace(folder / "link_folder" / "observations.npy", outside)
+    os.symlink(outside, folder / "link_folder" / "observations.npy")
+    os.mkfifo(folder / "fifo.yaml")
+    os.mkfifo(folder / "fifo.csv")
+    os.mkfifo(folder / "fifo.inputs.json")
+    os.symlink(folder / "loop.yaml", folder / "loop.yaml")
+    head = ('{"format": "npcskills.inputs", "version": 1, "character": "runner", "seed": %s, '
+            '"control_dt": 0.05, "axes": ["right", "up"], "episodes": %s}')
+    (folder / "deep.inputs.json").write_text(head % ("0", DEEP))
+    (folder / "bigint.inputs.json").write_text(head % (BIG_INT, "[]"))
+    traces = np.load(folder / "t.npz", allow_pickle=False)["observations"][:4]
+    rows = [[2**63 - 1, *traces[0]], [2**63 - 1, *traces[1]], [2**63 - 2, *traces[2]],
+            [2**63 - 2, *traces[3]]]
+    names = ["x", "y", "vx", "vy", "goal_dx", "goal_dy"]
+    (folder / "id_big.csv").write_text("episode," + ",".join(names) + "\n" + "".join(
+        f"{r[0]}," + ",".join(f"{v:.9g}" for v in r[1:]) + "\n" for r in rows))
+    wide = names + [f"f{i}" for i in range(100_000)]
+    line = ",".join(["0.5"] * len(wide)) + "\n"
+    (folder / "wide.csv").write_text(",".join(wide) + "\n" + line * 3)
 
 
 def make_inputs(folder: Path) -> None:
@@ -204,3 +329,4 @@ def make_inputs(folder: Path) -> None:
     far[:, 1 + names.index("vx")] += 50.0  # far outside anything the offline data visits
     _csv(folder / "far.csv", header, far)
     _csv(folder / "walker.csv", ["episode", "torso_height"], table[:, :2])
+    _issue_27_inputs(folder)

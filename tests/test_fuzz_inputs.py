@@ -1,9 +1,10 @@
-"""Issue 9's bad, extreme and hostile inputs, as a table (tests/fuzz_inputs.py).
+"""Issues 9 and 27's bad, extreme and hostile inputs, as a table (tests/fuzz_inputs.py).
 
 Every row runs the real entry point (``npcskills.cli.main``, which maps each expected
 failure to its exit status) in-process through click's ``CliRunner``, so the table costs
 seconds; a row marked slow runs in a subprocess, since on the old code it crashed the
-interpreter. A failure row must give exactly one line on stderr and no traceback.
+interpreter, and so does a row with a ``timeout`` (the old code never finished it). A
+failure row must give exactly one line on stderr and no traceback.
 """
 
 from __future__ import annotations
@@ -47,11 +48,14 @@ def _run(case: Case, folder: Path) -> tuple[int, str, str]:
         import shutil
 
         shutil.rmtree(run_dir)
-    if case.slow:
-        done = subprocess.run(
-            [sys.executable, "-c", "from npcskills.cli import main; main()", *args],
-            capture_output=True, text=True, timeout=300,
-        )
+    if case.slow or case.timeout:
+        try:
+            done = subprocess.run(
+                [sys.executable, "-c", "from npcskills.cli import main; main()", *args],
+                capture_output=True, text=True, timeout=case.timeout or 300,
+            )
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{case.name}: still running after {case.timeout or 300} s")
         return done.returncode, done.stdout, done.stderr
     old_argv = sys.argv
     try:

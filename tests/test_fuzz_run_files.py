@@ -1,6 +1,7 @@
 """Tampered, hostile and extreme run directories, reports, exports and runtime inputs, as a
-table (issue 9): every case names its input, the exit code it must give and the words its one
-line must hold. The next command added to the CLI is held to the same bar by adding rows.
+table (issues 9 and 27): every case names its input, the exit code it must give and the words
+its one line must hold. The next command added to the CLI is held to the same bar by adding
+rows.
 
 The cases run in-process through the real entry point (``npcskills.cli.main``, which maps
 every expected error to one line and its exit code), on copies of one tiny trained,
@@ -36,6 +37,8 @@ Run = Callable[..., tuple[int, str, str]]
 SCRIPT = "<script>alert(1)</script>"
 LONG_NAME = "n" * 300  # over NAME_MAX (255)
 LONG_PATH = "/".join(["d" * 200] * 23)  # 4.6 kB, over PATH_MAX (4096)
+DEEP = "[" * 5000 + "]" * 5000  # JSON or YAML nested 5000 levels (Python's parsers recurse)
+PRECIOUS = "precious: a file of the user's, outside the run\n"
 
 
 # -- the run every case starts from ---------------------------------------------------------
@@ -452,6 +455,111 @@ CASES = [
 ]
 
 
+def victim(run: Path) -> Path:
+    """A file of the user's outside the run folder (what a planted link points at)."""
+    path = run.parent / "victim.txt"
+    path.write_text(PRECIOUS)
+    return path
+
+
+def plant_link(name: str, then_args: Callable[[Path], list[str]]) -> Callable[..., list[str]]:
+    """The run's ``name`` replaced by a symbolic link to :func:`victim`."""
+
+    def mutate(run: Path, made: dict[str, Path]) -> list[str]:
+        args = then_args(run)
+        target = run / name
+        if os.path.lexists(target):
+            target.unlink()
+        os.symlink(victim(run), target)
+        return args
+
+    return mutate
+
+
+def victim_untouched(run: Path, made: dict[str, Path]) -> None:
+    assert (run.parent / "victim.txt").read_text() == PRECIOUS
+
+
+def lock_link_in_a_new_run(run: Path, made: dict[str, Path]) -> list[str]:
+    """``train --out`` into a new folder that holds a train.lock linked to :func:`victim`."""
+    out = run / "fresh"
+    out.mkdir()
+    os.symlink(victim(run), out / rundir.LOCK)
+    return ["train", str(made["config"]), "--out", str(out), "--quiet"]
+
+
+def fifo(relative: str) -> Callable[[Path], None]:
+    def make(run: Path) -> None:
+        path = run / relative
+        if os.path.lexists(path):
+            path.unlink()
+        os.mkfifo(path)
+
+    return make
+
+
+def collect_into_folder_of_files(run: Path, made: dict[str, Path]) -> list[str]:
+    (run / "mydir").mkdir()
+    (run / "mydir" / "notes.txt").write_text("mine")
+    return ["collect", "runner", "-o", str(run / "mydir"), "--episodes", "2", "--quiet"]
+
+
+def notes_kept(run: Path, made: dict[str, Path]) -> None:
+    assert (run / "mydir" / "notes.txt").read_text() == "mine"
+
+
+def link_summary_to_another_run(run: Path, made: dict[str, Path]) -> list[str]:
+    (run / rundir.SUMMARY).unlink()
+    os.symlink(made["run"] / rundir.SUMMARY, run / rundir.SUMMARY)
+    return report(run)
+
+
+ISSUE_27 = [
+    # -- security: nothing is written through a link planted in a run folder (holes 2 and 3)
+    Case("resume: train.lock is a link to a file elsewhere",
+         plant_link(rundir.LOCK, lambda r: resume(unfinished(r))), 2,
+         ("train.lock", "symbolic link"), victim_untouched),
+    Case("train --out: train.lock is a link to a file elsewhere", lock_link_in_a_new_run, 2,
+         ("train.lock", "symbolic link"), victim_untouched),
+    Case("resume: train.log is a link to a file elsewhere",
+         plant_link(rundir.LOG, lambda r: resume(unfinished(r))), 2,
+         ("train.log", "symbolic link"), victim_untouched),
+    # -- security: collect never empties a folder it did not write (hole 4)
+    Case("collect: into a folder of other files", collect_into_folder_of_files, 2,
+         ("mydir", "not a dataset npcskills wrote", "new or empty folder"), notes_kept),
+    # -- reads that must stay inside their folder
+    Case("report: summary.json is a link to another run's", link_summary_to_another_run, 2,
+         ("summary.json", "symbolic link")),
+    # -- JSON and YAML bounded (RecursionError tracebacks before)
+    Case("report: eval.json nested 5000 deep",
+         then(lambda r: (r / "eval" / "eval.json").write_text(DEEP), report), 2,
+         ("eval.json", "nested deeper than 64")),
+    Case("eval: metrics.jsonl has a line nested 5000 deep",
+         then(lambda r: (r / rundir.METRICS).write_text(DEEP + "\n"),
+              lambda r: ["eval", str(r), "--episodes", "2"]), 2,
+         ("metrics.jsonl", "line 1", "nested deeper than 64"),
+         patches={"npcskills.evaluate.command.evaluate": "no rollouts"}),
+    Case("demo: manifest.json nested 5000 deep",
+         then(lambda r: (r / "onnx" / "manifest.json").write_text(DEEP), demo), 2,
+         ("manifest.json", "nested deeper than 64")),
+    Case("demo: asset obs.names nested 5000 deep",
+         then(lambda r: set_asset_metadata(r / "onnx", "skill_0.onnx", "obs.names", DEEP), demo),
+         2, ("skill_0.onnx", "'obs.names'", "nested deeper than 64")),
+    Case("resume: config.yaml nested 5000 deep",
+         then(lambda r: (unfinished(r) / rundir.CONFIG).write_text(f"hidden: {DEEP}\n"),
+              resume), 2, ("config.yaml", "nested deeper than 64")),
+    # -- what a path is, named (a named pipe was "missing")
+    Case("report: summary.json is a named pipe", then(fifo(rundir.SUMMARY), report), 2,
+         ("summary.json", "named pipe (FIFO)")),
+    Case("report: a picture is a named pipe",
+         pictures_plus(lambda r, m: fifo("eval/pipe.png")(r) or "pipe.png"), 2,
+         ("pipe.png", "named pipe (FIFO)")),
+    Case("demo: a listed skill file is a named pipe", then(fifo("onnx/skill_0.onnx"), demo), 2,
+         ("skill_0.onnx", "named pipe (FIFO)")),
+]
+CASES += ISSUE_27
+
+
 def _no_rollouts(*args: Any, **kwargs: Any) -> Any:
     raise AssertionError("the rollouts ran before the run's files were checked")
 
@@ -667,3 +775,62 @@ def test_ulimit_f_gives_one_line_and_keeps_what_was_there(
     if kept is not None:
         for p in (made["run"] / kept).iterdir():
             assert (run / kept / p.name).read_bytes() == p.read_bytes(), p.name
+
+
+# -- issue 27: the latest-run search, links replaced by atomic writes ---------------------------
+def test_the_latest_run_search_skips_a_run_it_cannot_read_and_says_so(
+    made: dict[str, Path], tmp_path: Path, run_cli: Run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One odd runs/*/summary.json (nested 5000 deep: a RecursionError traceback before) must
+    not stop `npcskills export` (no --run) of every run: it is skipped with one warning."""
+    shutil.copytree(made["run"], tmp_path / "runs" / "good", symlinks=True)
+    (tmp_path / "runs" / "odd").mkdir()
+    (tmp_path / "runs" / "odd" / rundir.SUMMARY).write_text(DEEP)
+    (tmp_path / "runs" / "folder" / rundir.SUMMARY).mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli("export", "--format", "onnx", "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    assert f"exported {Path('runs') / 'good'}" in out
+    warnings = err.strip().splitlines()
+    assert len(warnings) == 2 and all(w.startswith("warning: skipped runs/") for w in warnings)
+    assert "odd" in err and "nested deeper than 64" in err and "is a folder" in err
+
+
+def test_the_latest_run_search_names_a_named_pipe_instead_of_hanging(
+    made: dict[str, Path], tmp_path: Path
+) -> None:
+    """A runs/*/summary.json that is a FIFO blocked the search's read for ever; in a process
+    of its own, so that a hang fails the test instead of the suite."""
+    shutil.copytree(made["run"], tmp_path / "runs" / "good", symlinks=True)
+    (tmp_path / "runs" / "pipe").mkdir()
+    os.mkfifo(tmp_path / "runs" / "pipe" / rundir.SUMMARY)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", "from npcskills.rundir import latest_run; print(latest_run())"],
+            capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the search is still reading the named pipe after 60 s")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(Path("runs") / "good")
+    assert "skipped runs/pipe" in done.stderr and "named pipe (FIFO)" in done.stderr
+
+
+def test_atomic_writes_replace_a_planted_link_and_never_write_through_it(
+    made: dict[str, Path], tmp_path: Path, run_cli: Run
+) -> None:
+    """policies.pt, ratios.npz and the other run files (metrics.jsonl, checkpoint.pt,
+    summary.json) are written by renaming over the destination: a link planted there is
+    replaced by the file, and its target is untouched. (The resume of a run at its last phase
+    writes only its end files.)"""
+    run = unfinished(Path(shutil.copytree(made["run"], tmp_path / "run")))
+    for name in (rundir.POLICIES, rundir.RATIOS):
+        target = tmp_path / f"target-{name}"
+        target.write_text(PRECIOUS)
+        (run / name).unlink()
+        os.symlink(target, run / name)
+    code, _, err = run_cli(*resume(run))
+    assert code == 0, err
+    for name in (rundir.POLICIES, rundir.RATIOS):
+        assert not (run / name).is_symlink() and (run / name).stat().st_size > 0
+        assert (tmp_path / f"target-{name}").read_text() == PRECIOUS
+    assert rundir.is_completed(run)

@@ -143,3 +143,54 @@ def test_the_folder_trains_to_the_same_summary_as_the_npz(
         s["data"].pop("dataset")
         s["data"].pop("dataset_sha256")
     assert json.dumps(folder, sort_keys=True) == json.dumps(npz, sort_keys=True)
+
+
+# -- issue 27: the folder replaced only when npcskills wrote it; cut arrays named -------------
+def test_collect_never_replaces_the_current_folder(
+    run_cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`collect -o .` was a traceback after the whole collection (and left a temporary folder
+    behind); it is refused before any work, and the folder is as it was."""
+    (tmp_path / "mine.txt").write_text("mine")
+    monkeypatch.chdir(tmp_path)
+    for out in (".", str(tmp_path), ".."):
+        code, _, err = run_cli("collect", "runner", "-o", out, "--episodes", "2", "--quiet")
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert "is the current folder (or holds it)" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]
+
+
+def test_collect_replaces_an_earlier_collection_and_an_empty_folder(
+    run_cli: Any, tmp_path: Path
+) -> None:
+    (tmp_path / "empty").mkdir()
+    for out in (tmp_path / "data", tmp_path / "data", tmp_path / "empty"):
+        code, _, err = run_cli("collect", "runner", "-o", str(out), "--episodes", "2", "--quiet")
+        assert code == 0, err
+        assert OfflineDataset.load(out).size == 400
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "empty"]  # no .old left
+
+
+def test_an_array_cut_short_while_mapped_is_one_line_not_a_silent_kill(
+    runner_dataset: OfflineDataset, tmp_path: Path
+) -> None:
+    """A memory-mapped file truncated by another process while it is read: the kernel sends
+    SIGBUS, which killed the trainer without a word (exit -7); now one line and exit 2."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "data"
+    runner_dataset.save(folder)
+    script = (
+        "import os, numpy as np\n"
+        "from npcskills.data.dataset import OfflineDataset\n"
+        f"data = OfflineDataset.load({str(folder)!r})\n"
+        f"os.truncate({str(folder / 'observations.npy')!r}, 128)  # inside the header\n"
+        "print(float(np.asarray(data.observations[-1]).sum()))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2, (done.returncode, done.stderr)
+    assert len(lines) == 1 and lines[0].startswith(f"error: {folder}:"), lines
+    assert "cut short or removed while in use (SIGBUS)" in lines[0]

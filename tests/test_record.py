@@ -12,6 +12,7 @@ import pytest
 
 from npcskills.data.inputlog import InputLog, LoggedEpisode, log_path_for
 from npcskills.data.traces import ExpertTraces
+from npcskills.errors import UserError
 from npcskills.record import EpisodeSim, record
 
 pygame = pytest.importorskip("pygame", reason="the [record] extra (pygame-ce) is not installed")
@@ -212,3 +213,36 @@ def test_replay_options_must_match_the_log(tmp_path: Path, run_cli: Run) -> None
         "record", "runner", "-o", str(tmp_path / "t.txt"), "--inputs", str(path)
     )
     assert code == 2 and ".csv or .npz" in stderr
+
+
+# -- issue 27: no session without a display; an earlier session kept ----------------------------
+def test_without_a_display_record_refuses_in_one_line_naming_inputs(
+    tmp_path: Path, run_cli: Run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With no display SDL fell back to a driver that shows nothing: the session "played"
+    10 s of zero input to the time limit, exit 0, and wrote it as the player's traces."""
+    for name in ("SDL_VIDEODRIVER", "DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    out = tmp_path / "p.csv"
+    code, _, err = run_cli("record", "runner", "-o", str(out), "--episodes", "1")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no display" in err and "--inputs" in err
+    monkeypatch.setenv("DISPLAY", ":93")  # set, but no X server there: SDL falls back
+    code, _, err = run_cli("record", "runner", "-o", str(out), "--episodes", "1")
+    assert code == 2 and "--inputs" in err.strip().splitlines()[-1], err
+    assert not out.exists() and not log_path_for(out).exists()
+
+
+def test_an_earlier_session_is_never_replaced_without_force(tmp_path: Path, run_cli: Run) -> None:
+    out = tmp_path / "me.csv"
+    play(out, {0: [("down", "right")], 5: [("down", "return")]}, episodes=1)
+    before = {p: p.read_bytes() for p in (out, log_path_for(out))}
+    again = {0: [("down", "left")], 7: [("down", "return")]}
+    with pytest.raises(UserError, match="already exists .* --force"):
+        play(out, again, episodes=1)
+    code, _, err = run_cli("record", "runner", "-o", str(out), "--inputs", str(log_path_for(out)))
+    assert code == 2 and "already exists" in err and "--force" in err, err
+    assert {p: p.read_bytes() for p in before} == before
+    log = record("runner", out, 1, 4, None, True, realtime=False, before_step=player(again))[0]
+    assert [len(e.steps) for e in log.log.episodes] == [7]  # --force: the new session
+    assert out.read_bytes() != before[out]

@@ -8,6 +8,7 @@ import dataclasses
 import inspect
 import io
 import json
+import os
 import shutil
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -40,14 +41,16 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def file_openers() -> Iterator[list[tuple[str, str]]]:
     """Record (file name, npcskills module) for every open of a run directory's own files:
     the module is the innermost npcskills frame that led to the open (torch.load's and
-    pathlib's own frames are skipped), fileio's atomic writers count as their caller."""
+    pathlib's own frames are skipped), fileio's openers and writers and the untrusted-file
+    reader count as their caller."""
     seen: list[tuple[str, str]] = []
-    real_open, real_io_open = builtins.open, io.open
+    real_open, real_io_open, real_os_open = builtins.open, io.open, os.open
 
     def who() -> str:
         for frame in inspect.stack()[2:]:
             module = frame.frame.f_globals.get("__name__", "")
-            if module.startswith("npcskills") and module != "npcskills.fileio":
+            if module.startswith("npcskills") and module not in (
+                    "npcskills.fileio", "npcskills.untrusted"):
                 return str(module)
         return "?"
 
@@ -59,11 +62,11 @@ def file_openers() -> Iterator[list[tuple[str, str]]]:
 
         return opener
 
-    builtins.open, io.open = spy(real_open), spy(real_io_open)
+    builtins.open, io.open, os.open = spy(real_open), spy(real_io_open), spy(real_os_open)
     try:
         yield seen
     finally:
-        builtins.open, io.open = real_open, real_io_open
+        builtins.open, io.open, os.open = real_open, real_io_open, real_os_open
 
 
 def test_only_rundir_opens_the_run_files_in_export_eval_and_report(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -269,3 +270,38 @@ def test_embed_loop_on_a_folder_without_models_is_one_line_exit_2(tmp_path: Path
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "--bundle" in lines[0]
+
+
+# -- issue 27: the controllers' NPC indices and observation names -----------------------------
+def test_controller_refuses_negative_fractional_and_out_of_range_npcs(exported: Path) -> None:
+    """`reset([-1])` reset the last NPC and `reset([0.5])` NPC 0, silently: numpy's index
+    rules, not an NPC's number. Each is a UserError now."""
+    policy = SkillSet.load(exported)[0]
+    names = policy.frame_names
+    control = policy.controller(npcs=3)
+    rng = np.random.default_rng(0)
+    frames = rng.normal(size=(3, len(names))).astype(np.float32)
+    for bad, words in (([-1], "must be in 0..2, got -1"), ([3], "must be in 0..2, got 3"),
+                       ([0.5], "must be integers, got float64"),
+                       (np.array([True]), "must be integers, got bool")):
+        with pytest.raises(UserError, match=re.escape(words)):
+            control.reset(bad)
+        with pytest.raises(UserError, match=re.escape(words)):
+            control(frames[:1], npcs=bad)
+    with pytest.raises(UserError, match="NPC 1 is listed twice in one call"):
+        control(frames[:2], npcs=[1, 1])
+    for npcs in (-1, 2.5, True, 10**9):
+        with pytest.raises(UserError, match="npcs must be an integer from 0 to 1000000"):
+            policy.controller(npcs=npcs)  # type: ignore[arg-type]
+    control(frames)
+    control.reset([2])  # valid ones pass (what a reset does: tests/test_policy_inputs.py)
+    control.reset(np.array([], dtype=np.int64))
+    assert control(frames[[2, 0]], npcs=[2, 0]).shape == (2, policy.act_dim)
+
+
+def test_controller_refuses_duplicate_observation_names(exported: Path) -> None:
+    policy = SkillSet.load(exported)[0]
+    names = list(policy.frame_names)
+    with pytest.raises(UserError, match=f"observation_names names {names[0]!r} twice"):
+        policy.controller(npcs=1, observation_names=[*names, names[0]])
+    policy.controller(npcs=1, observation_names=[*names, "extra"])  # more columns are fine

@@ -73,6 +73,11 @@ def flag_vector(where: str, field: str, value: Any, length: int) -> NDArray[np.b
     return arr.astype(bool)
 
 
+EPISODE_ID_MAX = 2**53
+"""Episode ids are integers of magnitude at most 2^53: every one of them is exact in a
+float64 (a CSV's numbers), so two episodes never merge into one id (2^63 - 1 and 1e30 did)."""
+
+
 def episode_vector(where: str, field: str, value: Any, length: int) -> NDArray[np.int64]:
     """Integer episode ids, one per row, each episode's rows contiguous."""
     arr = np.asarray(value)
@@ -80,6 +85,13 @@ def episode_vector(where: str, field: str, value: Any, length: int) -> NDArray[n
         raise UserError(f"{where}: field '{field}' must have shape ({length},), got {arr.shape}")
     if arr.dtype.kind not in "iu" and not (arr.dtype.kind == "f" and np.all(arr == np.round(arr))):
         raise UserError(f"{where}: field '{field}' must hold integer episode ids")
+    for start, stop in row_blocks(length):
+        block = arr[start:stop]
+        outside = (block > EPISODE_ID_MAX) | (block < -EPISODE_ID_MAX)
+        if outside.any():
+            row = start + int(np.flatnonzero(outside)[0])
+            raise UserError(f"{where}: field '{field}' row {row}: episode id {arr[row]!r} is "
+                            f"outside [-2^53, 2^53] (ids must be exact in float64)")
     ids = arr.astype(np.int64)
     starts = np.flatnonzero(np.diff(ids) != 0) + 1
     block_ids = ids[np.concatenate([[0], starts])] if length else ids
@@ -96,12 +108,15 @@ def episode_vector(where: str, field: str, value: Any, length: int) -> NDArray[n
 
 
 def name_list(where: str, field: str, value: Any, expected_len: int | None = None) -> list[str]:
-    """A list of distinct, non-empty feature names."""
+    """A list of distinct, non-empty feature names (checked in linear time: a CSV of 100,006
+    columns took minutes when each name was counted in the whole list)."""
     if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
         raise UserError(f"{where}: field '{field}' must be a list of non-empty strings")
-    dupes = sorted({v for v in value if value.count(v) > 1})
-    if dupes:
-        raise UserError(f"{where}: field '{field}' names {dupes[0]!r} more than once")
+    seen: set[str] = set()
+    for name in value:
+        if name in seen:
+            raise UserError(f"{where}: field '{field}' names {name!r:.80} more than once")
+        seen.add(name)
     if expected_len is not None and len(value) != expected_len:
         raise UserError(f"{where}: field '{field}' has {len(value)} names, expected {expected_len}")
     return list(value)
@@ -112,15 +127,21 @@ def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+CONTROL_DT_MIN = 1e-4
+"""The shortest control step: Unity's smallest Fixed Timestep (0.0001 s); a rate above 10 kHz
+is no game's, and 1e-320 s made the engine kits' tick rate an overflow."""
 CONTROL_DT_MAX = 3600.0
+ACTION_BOUND_MAX = 1e9
+"""The largest magnitude of an action bound: float32 (the assets' type) holds the bounds, their
+range and their midpoint exactly enough for the parity check; 1e39 is infinite in float32."""
 
 
 def control_dt(where: str, value: Any, field: str = "metadata.control_dt") -> float:
-    """Seconds between rows: a finite number in (0, 3600] (not a bool, not Infinity)."""
-    if not is_number(value) or not 0 < value <= CONTROL_DT_MAX:
+    """Seconds between rows: a number in [1e-4, 3600] (not a bool, not Infinity)."""
+    if not is_number(value) or not CONTROL_DT_MIN <= value <= CONTROL_DT_MAX:
         raise UserError(
             f"{where}: field '{field}' must be seconds between rows, a number in "
-            f"(0, {CONTROL_DT_MAX:g}], got {value!r}"
+            f"[{CONTROL_DT_MIN:g}, {CONTROL_DT_MAX:g}], got {value!r}"
         )
     return float(value)
 

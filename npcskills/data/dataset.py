@@ -83,10 +83,12 @@ class DatasetMetadata:
             if (
                 not isinstance(value, list)
                 or len(value) != len(act_names)
-                or not all(checks.is_number(v) and math.isfinite(v) for v in value)
+                or not all(checks.is_number(v) and math.isfinite(v)
+                           and abs(v) <= checks.ACTION_BOUND_MAX for v in value)
             ):
                 raise UserError(
-                    f"{where}: field 'metadata.{key}' must be {len(act_names)} finite numbers"
+                    f"{where}: field 'metadata.{key}' must be {len(act_names)} finite numbers "
+                    f"of magnitude at most {checks.ACTION_BOUND_MAX:g}"
                 )
             bounds[key] = tuple(float(v) for v in value)
         if any(lo >= hi for lo, hi in zip(bounds["action_low"], bounds["action_high"])):

@@ -15,6 +15,7 @@ from typing import Any
 
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text
+from npcskills.untrusted import read_json
 
 FORMAT = "npcskills.inputs"
 VERSION = 1
@@ -71,16 +72,7 @@ class InputLog:
 
     @classmethod
     def load(cls, path: str | Path) -> InputLog:
-        path = Path(path)
-        if not path.is_file():
-            raise UserError(f"{path}: no such input log")
-        if path.stat().st_size > MAX_BYTES:
-            raise UserError(f"{path}: larger than {MAX_BYTES} bytes; not an input log")
-        try:
-            body = json.loads(path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise UserError(f"{path}: not a JSON input log ({exc})") from None
-        return parse(body, str(path))
+        return parse(read_json(path, MAX_BYTES), str(path))
 
 
 def parse(body: Any, where: str) -> InputLog:

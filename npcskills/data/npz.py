@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_with
+from npcskills.fileio import atomic_write_with, not_a_file
+from npcskills.untrusted import loads_json
 
 
 def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -23,23 +24,27 @@ def read_npz(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     path = Path(path)
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a .npz file")
-    if not path.is_file():
-        raise UserError(f"{path}: no such file")
+    problem = not_a_file(path)
+    if problem is not None:
+        raise UserError(f"{path}: {problem}")
     check_is_zip(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
-    except ValueError as exc:  # object arrays need pickle, which we never allow
-        raise UserError(f"{path}: cannot read without pickle ({exc})") from None
+    except ValueError as exc:
+        detail = " ".join(str(exc).split())
+        if "allow_pickle" in detail:  # object arrays need pickle, which we never allow
+            raise UserError(f"{path}: cannot read without pickle ({detail[:200]})") from None
+        if "is large and may not be safe" in detail:
+            detail = "an array's header is longer than numpy reads safely (10000 bytes)"
+        raise UserError(f"{path}: not a readable .npz file ({detail[:200]})") from None
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise UserError(f"{path}: not a readable .npz file ({exc})") from None
     if "metadata" not in arrays:
         raise UserError(f"{path}: missing key 'metadata' (a JSON string)")
     raw = arrays.pop("metadata")
-    try:
-        metadata = json.loads(str(raw[()]) if raw.ndim == 0 else str(raw))
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: field 'metadata' is not valid JSON ({exc})") from None
+    metadata = loads_json(str(raw[()]) if raw.ndim == 0 else str(raw),
+                          f"{path}: field 'metadata'")
     if not isinstance(metadata, dict):
         raise UserError(f"{path}: field 'metadata' must be a JSON object")
     return arrays, metadata

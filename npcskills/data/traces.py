@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from npcskills.data import checks
 from npcskills.data.npz import read_npz, write_npz
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_text
+from npcskills.fileio import atomic_write_text, not_a_file, open_for_reading
 
 EPISODE_COLUMN = "episode"
 TIME_COLUMN = "t"
@@ -85,7 +85,8 @@ class ExpertTraces:
 
     def check_features(self, available: tuple[str, ...], where: str, what: str) -> None:
         """Every feature of the trace must be one that ``what`` (a character, a dataset) has."""
-        unknown = [n for n in self.feature_names if n not in available]
+        offered = set(available)
+        unknown = [n for n in self.feature_names if n not in offered]
         if unknown:
             raise UserError(
                 f"{where}: trace feature '{unknown[0]}' is not a feature of {what} "
@@ -110,11 +111,13 @@ class ExpertTraces:
         keep: list[int] = []
         names: list[str] = []
         unknown: list[str] = []
+        offered, taken = set(available), set()  # sets: linear in the number of columns
         for i, name in enumerate(self.feature_names):
-            same = [name] if name in available else lower.get(name.lower(), [])
-            if len(same) == 1 and same[0] not in names:
+            same = [name] if name in offered else lower.get(name.lower(), [])
+            if len(same) == 1 and same[0] not in taken:
                 keep.append(i)
                 names.append(same[0])
+                taken.add(same[0])
             else:
                 unknown.append(name)
         if not keep:
@@ -189,10 +192,12 @@ def _character_features(where: str, env: str) -> tuple[str, ...]:
 def _read_csv(path: Path) -> ExpertTraces:
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a .csv file of expert traces")
-    if not path.is_file():
-        raise UserError(f"{path}: no such file")
+    problem = not_a_file(path)
+    if problem is not None:
+        raise UserError(f"{path}: {problem}")
     try:
-        text = path.read_text(encoding="utf-8-sig")  # -sig: drops a byte-order mark
+        with open_for_reading(path) as f:
+            text = f.read().decode("utf-8-sig")  # -sig: drops a byte-order mark
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read as UTF-8 text ({exc})") from None
     numbered = [

@@ -9,12 +9,14 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 from npcskills import rundir
 from npcskills.errors import UserError
-from npcskills.fileio import atomic_write_text, inside
+from npcskills.fileio import atomic_write_text, inside, not_a_file
+from npcskills.untrusted import read_bytes, read_json
 
 SECTIONS = ("skills", "gifs", "plots", "config")
 """The page's sections in page order (``failure`` sits before the plots when present)."""
@@ -42,7 +44,7 @@ pre { background: #f7f7f7; padding: .8rem; overflow-x: auto; font-size: 12px; }
 
 def _image(path: Path, caption: str, wide: bool = False) -> str:
     """``wide``: shown at its own size (scrolling sideways if need be), never shrunk."""
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    data = base64.b64encode(read_bytes(path)).decode("ascii")  # a regular file, bounded
     figure = '<figure class="wide">' if wide else "<figure>"
     return (
         f'{figure}<img alt="{html.escape(caption)}" '
@@ -167,8 +169,10 @@ def _pictures(result: _Record, eval_dir: Path) -> list[Path]:
         path = inside(eval_dir, name, where)
         if path.suffix not in _MIME:
             raise UserError(f"{where}: '{name[:200]}' is not a .gif or .png picture")
-        if not path.is_file():
-            raise UserError(f"{eval_dir}: {name[:200]} is listed in eval.json but missing")
+        problem = not_a_file(path)
+        if problem is not None:
+            raise UserError(f"{eval_dir}: {name[:200]} is listed in eval.json but "
+                            + ("missing" if problem == "no such file" else problem))
         paths.append(path)
     return paths
 
@@ -180,12 +184,9 @@ def build(run_dir: Path) -> str:
     config = rundir.read_config_text(run_dir)
     eval_dir = run_dir / rundir.EVAL_DIR
     eval_path = eval_dir / "eval.json"
-    if not eval_path.is_file():
+    if not os.path.lexists(eval_path):
         raise UserError(f"{run_dir}: no evaluation yet; run npcskills eval {run_dir} first")
-    try:
-        loaded = json.loads(eval_path.read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UserError(f"{eval_path}: not valid JSON ({exc})") from None
+    loaded = read_json(eval_path, follow=False)
     result = _Record(str(eval_path), loaded)
     skills = result.records("skills")
     kl = summary.numbers_or_none("kl_estimates")

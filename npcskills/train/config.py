@@ -21,8 +21,10 @@ from typing import Any, Union
 import yaml
 
 from npcskills.errors import UserError
+from npcskills.fileio import not_a_file
 from npcskills.stacking import HISTORY_MAX
 from npcskills.train.algorithms import ALGORITHMS
+from npcskills.untrusted import bounded_yaml, read_yaml
 
 CONSTRAINT_TOLERANCE = 1.1
 """A skill's constraint counts as met when its unclipped phi_z <= 1.1 epsilon: the multiplier
@@ -226,7 +228,7 @@ def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise UserError(f"--set expects key=value, got '{pair}'")
         try:
-            value = yaml.safe_load(text) if text.strip() else None
+            value = bounded_yaml(text, f"--set {key}") if text.strip() else None
         except yaml.YAMLError:
             value = text
         node = tree
@@ -258,9 +260,9 @@ def load_config(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a config file (.yaml)")
     if not path.is_file():
-        raise UserError(f"{path}: no such config file")
+        raise UserError(f"{path}: {not_a_file(path, 'no such config file')}")
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        raw = read_yaml(path)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
@@ -587,7 +589,7 @@ def check_input_file(path: Path, what: str, kinds: tuple[str, ...]) -> None:
     if path.is_dir():
         raise UserError(f"{path}: is a folder; '{what}' must be {wanted}")
     if not path.is_file():
-        raise UserError(f"{path}: no such file ('{what}' must be {wanted})")
+        raise UserError(f"{path}: {not_a_file(path)} ('{what}' must be {wanted})")
     if path.suffix.lower() not in kinds:
         raise UserError(f"{path}: '{what}' must be {wanted}, not '{path.suffix or path.name}'")
     if path.suffix.lower() == ".npz":

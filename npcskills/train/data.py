@@ -25,6 +25,9 @@ from npcskills.data.traces import ExpertTraces
 from npcskills.errors import UserError
 from npcskills.train.config import TrainConfig, check_data_paths
 
+SHOWN_NAMES = 20
+"""Names a warning lists before "and N more" (a CSV of 100,000 columns made a line of 789 kB)."""
+
 
 def cache_dir(config: TrainConfig) -> Path:
     if config.data.cache_dir is not None:
@@ -162,8 +165,10 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
     warnings: list[str] = []
     traces, unknown = traces.matched_to(names, str(traces_path))
     if unknown:
+        shown = ", ".join(unknown[:SHOWN_NAMES]) + (
+            f" and {len(unknown) - SHOWN_NAMES} more" if len(unknown) > SHOWN_NAMES else "")
         which = f"column {unknown[0]} is not a feature" if len(unknown) == 1 else (
-            f"columns {', '.join(unknown)} are not features"
+            f"columns {shown} are not features"
         )
         warnings.append(
             f"{traces_path}: {which} of the dataset {dataset_path.name}; left out"

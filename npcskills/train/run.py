@@ -71,7 +71,7 @@ class _Log:
     def __call__(self, message: str, warn: bool = False, echo: bool = True) -> None:
         """Append to train.log; print on stderr unless quiet (or ``echo`` is false)."""
         stamp = datetime.now(timezone.utc).strftime("%H:%M:%S")
-        with open(self.path, "a", encoding="utf-8") as f:
+        with rundir.open_log(self.path) as f:
             f.write(f"{stamp} {'WARNING ' if warn else ''}{message}\n")
         if warn or (echo and not self.quiet):
             print(("warning: " if warn else "") + message, file=sys.stderr)
