@@ -11,15 +11,18 @@ estimates that the constraint uses.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
+from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text, finite_for_json
-from npcskills.sweep.plan import SweepPlan, TrialSpec
+from npcskills.sweep.plan import PLAN_FILE, SweepPlan, TrialSpec
 from npcskills.sweep.trial import trial_run_dir
 
 RESULTS_FILE = "sweep.json"
 PAGE_FILE = "sweep.html"
+STATUSES = ("completed", "failed", "not run")
 TASK_SHARE = 0.8
 RULE = (
     f"the largest epsilon at which every seed's trial completed and was evaluated, and every "
@@ -100,9 +103,7 @@ def build_results(
         {
             "sweep_dir": str(sweep_dir),
             "plan": plan.to_json() | {"trials": len(plan.trials)},
-            "counts": {
-                s: sum(t["status"] == s for t in trials) for s in ("completed", "failed", "not run")
-            },
+            "counts": {s: sum(t["status"] == s for t in trials) for s in STATUSES},
             "rule": RULE,
             "recommended_epsilon": single["recommended_epsilon"] if single else None,
             "series": series,
@@ -141,13 +142,34 @@ def write_results(
     return content
 
 
-def read_results(sweep_dir: Path) -> dict[str, Any]:
-    """sweep.json's content, or {} when there is none yet."""
+MAX_ERROR = 2000
+"""The longest error line kept from an earlier session's sweep.json."""
+
+
+def read_failures(sweep_dir: Path, plan: SweepPlan) -> dict[str, str]:
+    """The trials an earlier session's ``sweep.json`` records as failed, with their error
+    lines (none when there is no sweep.json yet). It is the only thing read from it (a
+    completed trial's figures come from its run directory), and it must list the plan's
+    trials: a sweep.json that disagrees with the plan is refused in one line."""
+    from npcskills.untrusted import read_json
+
     path = sweep_dir / RESULTS_FILE
-    if not path.is_file():
+    if not os.path.lexists(path):
         return {}
-    try:
-        content = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError:
-        return {}
-    return content if isinstance(content, dict) else {}
+    content = read_json(path, follow=False)
+    trials = content.get("trials") if isinstance(content, dict) else None
+    if not isinstance(trials, list) or not all(isinstance(t, dict) for t in trials):
+        raise UserError(f"{path}: 'trials' must be a list of trial entries")
+    names = [t.get("name") for t in trials]
+    if names != [t.name for t in plan.trials]:
+        raise UserError(f"{path}: its trials are not the plan's ({PLAN_FILE}); not resumed")
+    failed = {}
+    for i, entry in enumerate(trials):
+        if entry.get("status") not in STATUSES:
+            raise UserError(f"{path}: trials[{i}].status must be one of {', '.join(STATUSES)}")
+        if entry["status"] == "failed":
+            error = entry.get("error")
+            if not isinstance(error, str):
+                raise UserError(f"{path}: trials[{i}].error must be the failure's line")
+            failed[str(entry["name"])] = " ".join(error.split())[:MAX_ERROR]
+    return failed
