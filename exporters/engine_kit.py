@@ -17,18 +17,29 @@ control rate. This module turns the assets' metadata (nothing else: names, bound
 
 Engine conventions are cited where they are used (docs/asset-format.md, "Engine kits").
 Everything here is deterministic text, so an export stays byte-identical.
+
+Every name and id from the metadata is escaped for where it lands: JSON escapes in string
+literals and line comments, XML escapes in C#'s ``///`` doc comments (``mcs -doc`` checks
+them: a name holding ``</summary>`` or ``<!--`` was warning CS1570), BBCode escapes in
+GDScript's ``##`` doc comments (the editor renders ``[url]`` and the like), and Markdown
+escapes (HTML's ``<``, ``&`` as entities) in INTEGRATION.md, where a run folder named
+``<img src=x onerror=alert(1)>`` landed raw. A name whose identifier would be longer than
+:data:`MAX_IDENTIFIER` characters is refused with that limit.
 """
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from npcskills.data.checks import CONTROL_DT_MAX, CONTROL_DT_MIN
 from npcskills.errors import UserError
 from npcskills.flavors import flavor_record
+from npcskills.untrusted import loads_json
 
 __all__ = [
     "FRAME_NAMES_KEY",
@@ -52,6 +63,10 @@ UNITY_MAX_STACKED_VECTORS = 50  # BrainParameters.NumStackedVectorObservations [
 GODOT_DEFAULT_TICK_HZ = 60.0  # physics/common/physics_ticks_per_second
 GODOT_MAX_ACTION_REPEAT = 20  # no hard limit in sync.gd; a search bound only
 _RATE_TOLERANCE = 1e-6  # Hz: "exactly" for a rate computed from a float control.dt
+MAX_IDENTIFIER = 512
+"""The longest identifier a kit writes: C#'s limit (Mono's mcs: 512 characters compile, 513
+are error CS0645 "Identifier too long"). GDScript has no limit of its own; its kit keeps the
+same one, so a name that exports for one engine exports for the other."""
 
 
 # -- what the kits are made from -------------------------------------------------------------
@@ -79,13 +94,13 @@ class KitSpec:
         try:
             # one frame's features: obs.frame_names where the asset stacks several frames
             # (obs.names then names every input column), else obs.names
-            names = tuple(str(n) for n in json.loads(
-                metadata.get(FRAME_NAMES_KEY, metadata["obs.names"])))
+            names = tuple(str(n) for n in loads_json(
+                metadata.get(FRAME_NAMES_KEY, metadata["obs.names"]), where))
             dim = int(metadata["obs.dim"])
             history = int(metadata.get(HISTORY_KEY, "1"))
-            actions = tuple(str(n) for n in json.loads(metadata["action.names"]))
-            low = tuple(float(v) for v in json.loads(metadata["action.low"]))
-            high = tuple(float(v) for v in json.loads(metadata["action.high"]))
+            actions = tuple(str(n) for n in loads_json(metadata["action.names"], where))
+            low = tuple(float(v) for v in loads_json(metadata["action.low"], where))
+            high = tuple(float(v) for v in loads_json(metadata["action.high"], where))
             dt = float(metadata["control.dt"])
         except (KeyError, ValueError, TypeError) as exc:
             raise UserError(f"{where}: cannot read it for an engine kit ({exc})") from None
@@ -98,8 +113,9 @@ class KitSpec:
             math.isfinite(v) for v in low + high
         ):
             raise UserError(f"{where}: action.names, action.low and action.high disagree")
-        if not (math.isfinite(dt) and dt > 0):
-            raise UserError(f"{where}: control.dt {dt} is not a positive number of seconds")
+        if not CONTROL_DT_MIN <= dt <= CONTROL_DT_MAX:  # NaN fails too
+            raise UserError(f"{where}: control.dt {dt} is not in [{CONTROL_DT_MIN:g}, "
+                            f"{CONTROL_DT_MAX:g}] seconds")
         return cls(
             flavor=metadata.get("model.flavor", ""),
             character=metadata.get("env.name", ""),
@@ -124,11 +140,21 @@ class KitSpec:
         return identifiers([self.character], "pascal", "")[0] if self.character else "Npc"
 
     @property
-    def origin(self) -> str:
-        """Where the assets came from, on one line (escaped: it goes into code comments)."""
+    def _origin(self) -> str:
         who = f"character {self.character} ({self.env_id})" if self.character else \
             "a game's own data (no npcskills character)"
-        return json.dumps(f"run {self.run_id}, {who}", ensure_ascii=True)[1:-1]
+        return f"run {self.run_id}, {who}"
+
+    @property
+    def origin(self) -> str:
+        """Where the assets came from, on one line (JSON-escaped: it goes into line
+        comments)."""
+        return json.dumps(self._origin, ensure_ascii=True)[1:-1]
+
+    @property
+    def origin_md(self) -> str:
+        """:attr:`origin` as Markdown text (INTEGRATION.md): nothing in it is markup."""
+        return _md_text(self._origin)
 
 
 # -- control rate ---------------------------------------------------------------------------
@@ -211,6 +237,40 @@ def _comment(text: str) -> str:
     return json.dumps(text, ensure_ascii=True)
 
 
+def _xml_comment(text: str) -> str:
+    """A name inside a C# ``///`` XML doc comment: JSON-escaped (one line), then XML-escaped
+    (``<``, ``>``, ``&``), so ``</summary>`` or ``<!--`` in a name is text, not markup."""
+    return html.escape(_comment(text), quote=False)
+
+
+def _gd_doc(text: str) -> str:
+    """A name inside a GDScript ``##`` doc comment, whose BBCode the editor renders: ``[``
+    and ``]`` as Godot's ``[lb]`` and ``[rb]``."""
+    return _comment(text).replace("[", "\0").replace("]", "[rb]").replace("\0", "[lb]")
+
+
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]()!~|])")
+
+
+def _md_text(text: str) -> str:
+    """Text from the metadata in running Markdown: JSON escapes for control characters
+    (one line), HTML's ``<``, ``>`` and ``&`` as entities (no tag, no autolink), and the
+    punctuation that starts emphasis, code, links or images backslash-escaped."""
+    escaped = html.escape(json.dumps(text, ensure_ascii=True)[1:-1], quote=False)
+    return _MD_SPECIAL.sub(r"\\\1", escaped)
+
+
+def _check_identifiers(engine: str, names: Sequence[str], idents: Sequence[str]) -> None:
+    """Refuse a name whose identifier is longer than :data:`MAX_IDENTIFIER`."""
+    for name, ident in zip(names, idents):
+        if len(ident) > MAX_IDENTIFIER:
+            raise UserError(
+                f"the name {_comment(name[:40])}... ({len(name)} characters) gives a {engine} "
+                f"identifier of {len(ident)} characters, over the {MAX_IDENTIFIER} a kit writes "
+                "(C#'s limit); rename the feature, or export --flavor native"
+            )
+
+
 def _cs_float(value: float) -> str:
     return f"{value!r}f"
 
@@ -220,7 +280,8 @@ def _rate(hz: float) -> str:
 
 
 def _md_name(text: str) -> str:
-    """A name inside a Markdown table cell, as a code span."""
+    """A name inside a Markdown table cell, as a code span (no markup inside one but the
+    backtick that would end it and the ``|`` that would end the cell)."""
     escaped = json.dumps(text, ensure_ascii=True)[1:-1]
     return "`" + escaped.replace("`", "'").replace("|", "\\|") + "`"
 
@@ -271,6 +332,8 @@ def unity_kit(spec: KitSpec) -> dict[str, str]:
     cls = f"{spec.title}SkillAgent"
     observe = identifiers(spec.obs_names, "pascal", "Observe")
     apply = identifiers(spec.action_names, "pascal", "Apply")
+    _check_identifiers("C#", spec.obs_names, observe)
+    _check_identifiers("C#", spec.action_names, apply)
     timing = engine_timing(spec.control_dt, UNITY_DEFAULT_TICK_HZ, integer_ticks=False,
                            max_repeat=UNITY_MAX_DECISION_PERIOD)
     return {f"unity/{cls}.cs": _unity_agent(spec, cls, observe, apply),
@@ -291,12 +354,12 @@ def _unity_agent(spec: KitSpec, cls: str, observe: list[str], apply: list[str]) 
         for i, (n, m) in enumerate(zip(spec.action_names, apply))
     )
     features = "\n".join(
-        f"    /// <summary>Feature {i}, {_comment(n)}: in the character's units, as the traces "
+        f"    /// <summary>Feature {i}, {_xml_comment(n)}: in the character's units, as the traces "
         f"recorded it.</summary>\n    protected abstract float {m}();"
         for i, (n, m) in enumerate(zip(spec.obs_names, observe))
     )
     actions = "\n".join(
-        f"    /// <summary>Action {i}, {_comment(n)}: in the character's units, "
+        f"    /// <summary>Action {i}, {_xml_comment(n)}: in the character's units, "
         f"{spec.action_low[i]!r} .. {spec.action_high[i]!r}.</summary>\n"
         f"    protected abstract void {m}(float value);"
         for i, (n, m) in enumerate(zip(spec.action_names, apply))
@@ -366,7 +429,7 @@ def _unity_doc(spec: KitSpec, cls: str, observe: list[str], apply: list[str],
     return f"""\
 # Unity ML-Agents kit: {spec.title} skills
 
-Generated by `npcskills export --flavor mlagents` from the assets' metadata ({spec.origin}).
+Generated by `npcskills export --flavor mlagents` from the assets' metadata ({spec.origin_md}).
 For ML-Agents 3.0 and later (model API version 3; docs/asset-format.md, flavor `mlagents`).
 
 ## Files
@@ -431,6 +494,7 @@ def godot_kit(spec: KitSpec) -> dict[str, str]:
     """``godot/<title>_skill_controller.gd``, ``godot/npc_sync.gd``, ``godot/INTEGRATION.md``."""
     stem = identifiers([spec.title], "snake", "")[0] + "_skill_controller"
     observe = identifiers(spec.obs_names, "snake", "observe_")
+    _check_identifiers("GDScript", spec.obs_names, observe)
     timing = engine_timing(spec.control_dt, GODOT_DEFAULT_TICK_HZ, integer_ticks=True,
                            max_repeat=GODOT_MAX_ACTION_REPEAT)
     return {f"godot/{stem}.gd": _godot_controller(spec, observe),
@@ -450,7 +514,7 @@ def _godot_controller(spec: KitSpec, observe: list[str]) -> str:
         for n in spec.action_names
     )
     features = "\n\n\n".join(
-        f"## Feature {i}, {_comment(n)}: in the character's units, as the traces recorded it.\n"
+        f"## Feature {i}, {_gd_doc(n)}: in the character's units, as the traces recorded it.\n"
         f"func {m}() -> float:\n"
         f"\tassert(false, {_string(f'npcskills: implement {m}() (feature {n})')})\n"
         "\treturn 0.0"
@@ -565,7 +629,7 @@ def _godot_doc(spec: KitSpec, stem: str, observe: list[str], timing: Timing) -> 
     return f"""\
 # Godot RL Agents kit: {spec.title} skills
 
-Generated by `npcskills export --flavor godot` from the assets' metadata ({spec.origin}).
+Generated by `npcskills export --flavor godot` from the assets' metadata ({spec.origin_md}).
 For the Godot RL Agents plugin (Godot 4, a .NET build: its ONNX inference is C#;
 docs/asset-format.md, flavor `godot`).
 
@@ -622,7 +686,7 @@ def readable_kit(spec: KitSpec) -> dict[str, str]:
     return {"INTEGRATION.md": f"""\
 # Integrating the {spec.title} skills (flavor `{spec.flavor}`)
 
-Generated by `npcskills export` from the assets' metadata ({spec.origin}).
+Generated by `npcskills export` from the assets' metadata ({spec.origin_md}).
 The tensor contract and every metadata key: docs/asset-format.md.
 
 ## Files

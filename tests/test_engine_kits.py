@@ -330,6 +330,93 @@ def test_a_renamed_feature_or_a_syntax_slip_fails_the_compile(tmp_path: Path) ->
         compile_and_run(tmp_path, slipped, old_probe, [])
 
 
+# -- issue 27: what the kits quote is escaped where it lands; names too long refused --------
+HOSTILE_RUN = "<img src=x onerror=alert(1)>"
+HOSTILE_NAMES = ["</summary>", "<!-- x", "a & b", "[url=https://evil.example]x[/url]",
+                 "[a](javascript:alert(1))", "<b>x</b>"]
+
+
+def hostile(flavor: str) -> dict[str, str]:
+    return synthetic(**{"model.flavor": flavor, "train.run_id": HOSTILE_RUN,
+                        "obs.names": json.dumps(HOSTILE_NAMES), "obs.dim": str(len(HOSTILE_NAMES))})
+
+
+@pytest.mark.parametrize("flavor", ["native", "mlagents", "godot"])
+def test_integration_md_quotes_nothing_as_markup(flavor: str) -> None:
+    """A run folder named <img src=x onerror=alert(1)> landed raw in every INTEGRATION.md;
+    outside code spans (where Markdown shows text as it is) no '<' and no link is left."""
+    kit = kit_files(flavor, hostile(flavor), [("skill_0.onnx", 0), ("bundle.onnx", None)])
+    (doc,) = [text for name, text in kit.items() if name.endswith("INTEGRATION.md")]
+    assert HOSTILE_RUN not in doc
+    assert "&lt;img src=x onerror=alert\\(1\\)&gt;" in doc  # shown as the text it is
+    outside_code = re.sub(r"`[^`\n]*`", "", doc)
+    assert "<" not in outside_code and "](" not in outside_code
+
+
+@needs_mono
+def test_csharp_doc_comments_escape_names_for_mcs_doc(tmp_path: Path) -> None:
+    """Names holding </summary> or <!-- made `mcs -doc` flag the doc comments (CS1570, badly
+    formed XML); escaped, the XML documentation holds each name as text."""
+    import xml.etree.ElementTree as ET
+
+    template = kit_files("mlagents", hostile("mlagents"), [("skill_0.onnx", 0)])[
+        "unity/NpcSkillAgent.cs"]
+    (tmp_path / "Agent.cs").write_text(template)
+    built = subprocess.run(["mcs", "-nologo", "-target:library", f"-doc:{tmp_path / 'doc.xml'}",
+                            f"-out:{tmp_path / 'kit.dll'}", str(STUBS), str(tmp_path / "Agent.cs")],
+                           capture_output=True, text=True)
+    assert built.returncode == 0, built.stdout + built.stderr
+    assert "CS1570" not in built.stdout + built.stderr, built.stdout
+    doc = ET.parse(tmp_path / "doc.xml")
+    summaries = " ".join("".join(m.itertext()) for m in doc.iter("summary"))
+    for name in HOSTILE_NAMES:
+        assert json.dumps(name) in summaries, name
+
+
+def test_gdscript_doc_comments_escape_bbcode() -> None:
+    """Godot's editor renders BBCode in ## doc comments: a name's [url=...] is [lb]url=..."""
+    from gdtoolkit.parser import parser as gd_parser
+
+    kit = kit_files("godot", hostile("godot"), [("skill_0.onnx", 0)])
+    script = kit["godot/npc_skill_controller.gd"]
+    docs = [line for line in script.splitlines() if line.startswith("## Feature")]
+    assert len(docs) == len(HOSTILE_NAMES)
+    assert not any("[url" in line or "[/url]" in line or "[a]" in line for line in docs)
+    assert any("[lb]url=https://evil.example[rb]x[lb]/url[rb]" in line for line in docs)
+    gd_parser.parse(script)
+
+
+def test_names_too_long_for_an_identifier_are_refused_with_the_limit() -> None:
+    """A 3000-character feature name gave C# that does not compile (CS0645 past 512
+    characters); the kits refuse it naming the limit, and the native export (no code) is
+    still written."""
+    from npcskills.exporters.engine_kit import MAX_IDENTIFIER
+
+    assert MAX_IDENTIFIER == 512
+    for flavor, prefix in (("mlagents", "Observe"), ("godot", "observe_")):
+        longest = "a" * (MAX_IDENTIFIER - len(prefix))  # its identifier: 512 characters
+        for name, ok in ((longest, True), (longest + "a", False), ("x" * 3000, False)):
+            meta = synthetic(**{"obs.names": json.dumps([name]), "obs.dim": "1",
+                                "model.flavor": flavor})
+            if ok:
+                kit_files(flavor, meta, [("s.onnx", 0)])
+            else:
+                with pytest.raises(UserError, match=r"over the 512 a kit writes"):
+                    kit_files(flavor, meta, [("s.onnx", 0)])
+            kit_files("native", dict(meta, **{"model.flavor": "native"}), [("s.onnx", 0)])
+
+
+@needs_mono
+def test_an_identifier_of_the_limit_compiles(tmp_path: Path) -> None:
+    from npcskills.exporters.engine_kit import MAX_IDENTIFIER
+
+    meta = synthetic(**{"obs.names": json.dumps(["a" * (MAX_IDENTIFIER - len("Observe"))]),
+                        "obs.dim": "1"})
+    template = kit_files("mlagents", meta, [("skill_0.onnx", 0)])["unity/NpcSkillAgent.cs"]
+    observed, _ = compile_and_run(tmp_path, template, probe("NpcSkillAgent", meta), [])
+    assert observed == [0.0]
+
+
 # -- other runtimes --------------------------------------------------------------------------
 def test_cross_runtime_benchmark_matches_onnxruntime(run_dir: Path, tmp_path: Path) -> None:
     sys.path.insert(0, str(REPO / "benchmarks"))
