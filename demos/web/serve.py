@@ -4,7 +4,11 @@
     python demos/web/serve.py runs/my-run/onnx     # then open the address it prints
 
 The export must be a native one with a bundle (``npcskills export --format onnx --bundle``).
-Only files inside this folder or inside the export folder are served.
+Only files inside this folder or inside the export folder are served, and only to a request
+whose ``Host`` is this machine by name (``localhost``, ``127.0.0.1``, ``[::1]``): a web page
+elsewhere that points a name of its own at 127.0.0.1 (DNS rebinding) gets 403, not the
+export. A URL the file system cannot name (a NUL byte in it) is a 404, not a dropped
+connection.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ from pathlib import Path
 
 WEB_ROOT = Path(__file__).resolve().parent
 EXPORT_PREFIX = "/export/"
+LOCAL_NAMES = ("localhost", "127.0.0.1", "::1")
+"""The Host names served (the server listens on 127.0.0.1 only)."""
 
 
 class Handler(http.server.SimpleHTTPRequestHandler):
@@ -37,11 +43,42 @@ class Handler(http.server.SimpleHTTPRequestHandler):
         root, rest = WEB_ROOT, url_path
         if url_path.startswith(EXPORT_PREFIX):
             root, rest = self.export_dir, url_path[len(EXPORT_PREFIX) :]
+        nowhere = str(root / "__outside__")  # a 404, never a file outside the folder
+        if "\0" in rest:
+            return nowhere  # no file has a NUL in its name (os calls raise ValueError)
         parts = [p for p in posixpath.normpath(rest).split("/") if p not in ("", ".", "..")]
-        target = root.joinpath(*parts).resolve()
+        try:
+            target = root.joinpath(*parts).resolve()
+        except (OSError, RuntimeError, ValueError):  # a link loop, a name too long
+            return nowhere
         if target != root.resolve() and root.resolve() not in target.parents:
-            return str(root / "__outside__")  # a 404, never a file outside the folder
+            return nowhere
         return str(target)
+
+    def _host_is_local(self) -> bool:
+        """The request names this machine: DNS rebinding gives a page elsewhere a name of
+        its own that resolves to 127.0.0.1, and its requests carry that name as Host."""
+        host = self.headers.get("Host")
+        if not host:
+            return False
+        try:
+            name = urllib.parse.urlsplit(f"//{host}").hostname
+        except ValueError:
+            return False
+        bound = self.server.server_address
+        return name in LOCAL_NAMES or (isinstance(bound, tuple) and name == bound[0])
+
+    def do_GET(self) -> None:  # noqa: N802 - the base's name
+        if not self._host_is_local():
+            self.send_error(403, "Host is not this machine (localhost, 127.0.0.1 or [::1])")
+            return
+        super().do_GET()
+
+    def do_HEAD(self) -> None:  # noqa: N802 - the base's name
+        if not self._host_is_local():
+            self.send_error(403, "Host is not this machine (localhost, 127.0.0.1 or [::1])")
+            return
+        super().do_HEAD()
 
     def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - the base's name
         pass
