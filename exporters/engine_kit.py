@@ -249,13 +249,14 @@ def _gd_doc(text: str) -> str:
     return _comment(text).replace("[", "\0").replace("]", "[rb]").replace("\0", "[lb]")
 
 
-_MD_SPECIAL = re.compile(r"([\\`*_\[\]()!~|])")
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]~|])")
 
 
 def _md_text(text: str) -> str:
     """Text from the metadata in running Markdown: JSON escapes for control characters
     (one line), HTML's ``<``, ``>`` and ``&`` as entities (no tag, no autolink), and the
-    punctuation that starts emphasis, code, links or images backslash-escaped."""
+    punctuation that makes emphasis, code, links or images (``[``: no ``[x](url)`` or
+    ``![x](url)`` without it) backslash-escaped."""
     escaped = html.escape(json.dumps(text, ensure_ascii=True)[1:-1], quote=False)
     return _MD_SPECIAL.sub(r"\\\1", escaped)
 

@@ -348,7 +348,7 @@ def test_integration_md_quotes_nothing_as_markup(flavor: str) -> None:
     kit = kit_files(flavor, hostile(flavor), [("skill_0.onnx", 0), ("bundle.onnx", None)])
     (doc,) = [text for name, text in kit.items() if name.endswith("INTEGRATION.md")]
     assert HOSTILE_RUN not in doc
-    assert "&lt;img src=x onerror=alert\\(1\\)&gt;" in doc  # shown as the text it is
+    assert "&lt;img src=x onerror=alert(1)&gt;" in doc  # shown as the text it is
     outside_code = re.sub(r"`[^`\n]*`", "", doc)
     assert "<" not in outside_code and "](" not in outside_code
 
