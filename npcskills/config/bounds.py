@@ -20,6 +20,7 @@ from npcskills.config.schema import LEAVE_OUT, WEIGHTS, TrainConfig
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
 from npcskills.errors import UserError
+from npcskills.fileio import not_a_file
 from npcskills.stacking import HISTORY_MAX
 from npcskills.train.algorithms import ALGORITHMS
 
@@ -355,7 +356,7 @@ def check_input_file(path: Path, what: str, kinds: tuple[str, ...]) -> None:
     if path.is_dir():
         raise UserError(f"{path}: is a folder; '{what}' must be {wanted}")
     if not path.is_file():
-        raise UserError(f"{path}: no such file ('{what}' must be {wanted})")
+        raise UserError(f"{path}: {not_a_file(path)} ('{what}' must be {wanted})")
     if path.suffix.lower() not in kinds:
         raise UserError(f"{path}: '{what}' must be {wanted}, not '{path.suffix or path.name}'")
     if path.suffix.lower() == ".npz":

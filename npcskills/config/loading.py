@@ -29,6 +29,8 @@ from npcskills.config.schema import (
     TrainConfig,
 )
 from npcskills.errors import UserError
+from npcskills.fileio import not_a_file
+from npcskills.untrusted import bounded_yaml, read_yaml
 
 __all__ = [
     "CONSTRAINT_TOLERANCE", "DataConfig", "TrainConfig", "config_from_dict", "dump_yaml",
@@ -145,7 +147,7 @@ def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise UserError(f"--set expects key=value, got '{pair}'")
         try:
-            value = yaml.safe_load(text) if text.strip() else None
+            value = bounded_yaml(text, f"--set {key}") if text.strip() else None
         except yaml.YAMLError:
             value = text
         node = tree
@@ -176,9 +178,9 @@ def read_config_file(path: Path) -> dict[str, Any]:
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a config file (.yaml)")
     if not path.is_file():
-        raise UserError(f"{path}: no such config file")
+        raise UserError(f"{path}: {not_a_file(path, 'no such config file')}")
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        raw = read_yaml(path)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

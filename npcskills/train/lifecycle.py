@@ -74,7 +74,7 @@ class RunLog:
 
     def __call__(self, message: str, warn: bool = False, echo: bool = True) -> None:
         stamp = datetime.now(timezone.utc).strftime("%H:%M:%S")
-        with open(self.path, "a", encoding="utf-8") as f:
+        with rundir.open_log(self.path) as f:
             f.write(f"{stamp} {'WARNING ' if warn else ''}{message}\n")
         if warn or (echo and not self.quiet):
             print(("warning: " if warn else "") + message, file=sys.stderr)
