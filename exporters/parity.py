@@ -42,6 +42,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+import onnxruntime as ort
+import torch
 from numpy.typing import NDArray
 
 from npcskills.errors import ParityError
@@ -154,8 +156,6 @@ def parity_tolerance(run: CompletedRun, flavor: str) -> float:
 def torch_reference(run: CompletedRun, obs: NDArray[np.float32]) -> NDArray[np.float32]:
     """Every skill's deterministic action in [-1, 1] from the torch policy on policy inputs
     ``obs`` (B, I): (Z, B, A)."""
-    import torch
-
     with torch.no_grad():
         saved = run.policies
         x = (torch.from_numpy(obs) - torch.tensor(saved.input_mean)) / torch.tensor(
@@ -198,8 +198,6 @@ def check_parity(run: CompletedRun, model: Model, flavor: str,
                  strict: bool = False) -> dict[str, SetParity]:
     """Each set's figure for ``model``; ParityError on a gating set over the tolerance (the
     ``far_out`` set gates only when ``strict``)."""
-    import onnxruntime as ort
-
     tolerance = parity_tolerance(run, flavor)
     session = ort.InferenceSession(model.data, sess_options=session_options(1),
                                    providers=["CPUExecutionProvider"])

@@ -38,6 +38,11 @@ from typing import IO, Any, BinaryIO
 
 from npcskills.errors import UserError
 
+try:
+    import fcntl  # POSIX; Windows has neither flock nor O_NONBLOCK (docs/training.md)
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:  # type: ignore[type-arg]
@@ -276,9 +281,7 @@ def _open_regular(path: Path, flags: int, follow: bool, mode: int = 0o644) -> in
     if kind is not None:
         os.close(fd)
         raise UserError(f"{short_path(path)}: {kind}")
-    if _NONBLOCK:
-        import fcntl
-
+    if _NONBLOCK and fcntl is not None:
         fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~_NONBLOCK)
     return fd
 

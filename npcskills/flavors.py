@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from npcskills.errors import UserError
+
 
 @dataclass(frozen=True)
 class Output:
@@ -114,8 +116,6 @@ FLAVORS: dict[str, Flavor] = {
 
 def flavor_record(name: str) -> Flavor:
     """The record of flavor ``name`` (UserError naming the known ones)."""
-    from npcskills.errors import UserError
-
     if name not in FLAVORS:
         raise UserError(f"unknown flavor '{name}'; known: {', '.join(FLAVORS)}")
     return FLAVORS[name]

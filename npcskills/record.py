@@ -176,8 +176,6 @@ def write(session: Session, out: Path, log_out: Path | None) -> ExpertTraces:
 
 # -- live play ---------------------------------------------------------------------------------
 def _pygame() -> Any:
-    import os
-
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
     try:
         import pygame

@@ -22,6 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from npcskills import envs
 from npcskills.data.collect import episode_seeds
 
 BatchPolicy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
@@ -69,8 +70,6 @@ def run_episodes(
     ``max_frames`` per episode). A nonzero ``stream`` starts the episodes from another family
     of seeds (``episode_seeds``), which no evaluation seed reaches.
     """
-    from npcskills import envs
-
     act = _controller(policy, episodes, envs.character_class(character).observation_names)
     kwargs = dict(env_kwargs or {})
     if render:

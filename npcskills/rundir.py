@@ -64,6 +64,11 @@ from npcskills.networks import TanhGaussianPolicies
 from npcskills.stacking import episode_steps, stack_offline, stacked_names
 from npcskills.untrusted import loads_json, read_bytes, read_json, read_text
 
+try:
+    import fcntl  # POSIX; Windows has no flock (docs/training.md)
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
 CONFIG = "config.yaml"
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -681,9 +686,7 @@ class RunLock:
         self.stale_pid: int | None = None  # the dead holder whose lock was taken over
 
     def acquire(self) -> RunLock:
-        try:
-            import fcntl
-        except ImportError:  # Windows: no flock, no lock (docs/training.md)
+        if fcntl is None:  # Windows: no flock, no lock (docs/training.md)
             return self
         while True:
             fd = open_lock_file(self.path)  # never through a link: it truncates the file

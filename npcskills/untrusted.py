@@ -26,6 +26,8 @@ import re
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from npcskills.errors import UserError
 from npcskills.fileio import open_for_reading, short_path
 
@@ -121,8 +123,6 @@ def bounded_yaml(text: str, where: str) -> Any:
     ``YAMLError``, for a caller that reads invalid YAML as plain text (``--set``). libyaml's
     parser where PyYAML has it (the same data, about ten times faster: a sweep of 10,000
     trials reads its config 10,000 times)."""
-    import yaml
-
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         _check_yaml_events(yaml.parse(text, Loader=loader), where)
@@ -140,8 +140,6 @@ def bounded_yaml(text: str, where: str) -> Any:
 def loads_yaml(text: str, where: str) -> Any:
     """``text`` parsed as YAML, bounded (:func:`bounded_yaml`). A syntax error is one line
     with its line number: ``where: line 3 mapping values are not allowed here``."""
-    import yaml
-
     try:
         return bounded_yaml(text, where)
     except yaml.YAMLError as exc:
@@ -152,8 +150,6 @@ def loads_yaml(text: str, where: str) -> Any:
 
 
 def _check_yaml_events(events: Any, where: str) -> None:
-    import yaml
-
     resolver = yaml.resolver.Resolver()
     level = aliases = 0
     for event in events:

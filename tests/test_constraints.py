@@ -162,8 +162,8 @@ def test_a_skill_above_epsilon_is_named_in_one_warning_line(
 def test_pid_multiplier_terms() -> None:
     """kp = kd = 0 is the multiplier step alone; kp adds the relative excess at once; kd adds
     only rises of it."""
+    from npcskills.algorithms import ALGORITHMS
     from npcskills.config.loading import config_from_dict
-    from npcskills.train.algorithms import ALGORITHMS
     from npcskills.train.multipliers import MU_LIMIT, Multipliers
 
     def stepped(kp: float, kd: float, phis: list[list[float]]) -> torch.Tensor:

@@ -619,14 +619,14 @@ def test_a_run_that_failed_before_its_first_checkpoint_starts_over(
 def test_ctrl_c_during_collection_leaves_a_folder_the_same_command_reuses(
     made: dict[str, Path], tmp_path: Path, run_cli: Run, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import npcskills.train.data
+    import npcskills.train.lifecycle
 
     def interrupted(*args: Any, **kwargs: Any) -> Any:
         raise KeyboardInterrupt
 
     out = tmp_path / "run"
     with monkeypatch.context() as m:
-        m.setattr(npcskills.train.data, "prepare", interrupted)
+        m.setattr(npcskills.train.lifecycle, "prepare", interrupted)
         code, _, err = run_cli("train", str(made["config"]), "--out", str(out), "--quiet")
     assert code == 130 and "Traceback" not in err
     code, _, err = run_cli("train", str(made["config"]), "--out", str(out), "--quiet")

@@ -1,7 +1,7 @@
 """docs/architecture.md, "Add a character", followed for real: a one-dimensional slider.
 
 The recipe's files, stood in for here by this one test module: the environment class
-(``npcskills/envs/slider.py``), its two entries in ``npcskills/envs/__init__.py`` (entry
+(``npcskills/envs/slider.py``), its two entries in ``npcskills/characters.py`` (entry
 point and time limit), and its behaviours (``npcskills/behaviours/slider.py``: ``EXPERT``
 and ``STYLES``). Nothing else changes: collection, training, export and the runtime take
 the new character by name.
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from test_training import write_config
 
-from npcskills import envs
+from npcskills import characters, envs
 from npcskills.envs.base import Action, CharacterEnv, Obs
 
 
@@ -74,8 +74,8 @@ STYLES = {"gentle": lambda env, rng: _Push(0.3, rng), "back": lambda env, rng: _
 
 @pytest.fixture
 def slider(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(envs._ENTRY_POINTS, "slider", f"{__name__}:SliderEnv")
-    monkeypatch.setitem(envs._MAX_EPISODE_STEPS, "slider", 40)
+    monkeypatch.setitem(characters.ENTRY_POINTS, "slider", f"{__name__}:SliderEnv")
+    monkeypatch.setitem(characters.MAX_EPISODE_STEPS, "slider", 40)
     monkeypatch.setattr(envs, "CHARACTER_NAMES", (*envs.CHARACTER_NAMES, "slider"))
     monkeypatch.setitem(sys.modules, "npcskills.behaviours.slider", sys.modules[__name__])
     if envs.env_id("slider") not in gym.registry:

@@ -219,10 +219,10 @@ def test_recipe_add_a_flavor(
 
 
 def test_recipe_add_an_algorithm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Adding an algorithm is one record in npcskills/train/algorithms.py (1 file; step
+    """Adding an algorithm is one record in npcskills/algorithms.py (1 file; step
     functions in trainer.py only if it needs new ones): a record that reuses the phases
     trains, reports its fixed weight and schedules exactly its steps."""
-    from npcskills.train import algorithms
+    from npcskills import algorithms
     from npcskills.train.lifecycle import train
 
     record = algorithms.Algorithm(
@@ -241,6 +241,82 @@ def test_recipe_add_an_algorithm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     assert summary["imitation_weights"] == [0.5, 0.5, 0.5]
     assert summary["kl_estimates"] == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)  # eta_z = eta_E
     assert rundir.read_metrics(tmp_path / "run") == []  # no loop iterations
+
+
+class WarmStart:
+    """A new phase for the recipe (docs/architecture.md, "Add a phase"): ``steps`` steps of
+    behaviour cloning with uniform weights before the weighted one, so each skill's policy
+    starts from a clone of all the data."""
+
+    name = "warm_start"
+
+    def __init__(self, ctx: Any, steps: int) -> None:
+        self.ctx, self.steps = ctx, steps
+
+    def total(self) -> int:
+        return self.steps
+
+    def done(self, state: Any) -> int:
+        return int(state.step)
+
+    def pending(self, state: Any) -> bool:
+        return bool(state.step < self.steps)
+
+    def step(self, state: Any) -> float:
+        ctx = self.ctx
+        idx = ctx.sample.indices(ctx.config.skills, ctx.data.n)  # [Z, B]
+        log_prob = state.networks.policies.log_prob(ctx.data.policy.of(idx),
+                                                    ctx.data.unit_actions.gather(idx))
+        loss = -log_prob.mean(dim=1).sum()
+        state.apply("policies", loss, ctx.config.optimiser.lr)
+        return float(loss.detach()) / ctx.config.skills
+
+    def after_step(self, state: Any) -> None:
+        pass
+
+    def finish(self, state: Any) -> bool:
+        return True
+
+
+def test_recipe_add_a_phase(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Adding a phase is 3 files: the class (here, WarmStart), its name in algorithms.PHASES
+    and in an algorithm's phases, and its builder in trainer.PHASE_TYPES. The loop runs it in
+    its place, the schedule counts it, and a run stopped in it resumes exactly."""
+    import npcskills.algorithms as algorithms
+    from npcskills.config.loading import load_config
+    from npcskills.train import trainer as trainer_module
+    from npcskills.train.data import prepare
+    from npcskills.train.trainer import SkillTrainer
+
+    phases = ("discriminator", "expert_value", "skill_init", "loop", "warm_start", "policy")
+    monkeypatch.setattr(algorithms, "PHASES", phases)
+    monkeypatch.setitem(trainer_module.PHASE_TYPES, "warm_start",
+                        lambda ctx, _: WarmStart(ctx, 7))
+    doi = algorithms.ALGORITHMS["doi"]
+    monkeypatch.setitem(algorithms.ALGORITHMS, "doi-warm",
+                        dataclasses.replace(doi, name="doi-warm", phases=phases))
+    config = load_config(write_config(tmp_path / "c.yaml", tmp_path / "cache",
+                                      algorithm="doi-warm"))
+    data = prepare(config, [])
+    seen: list[str] = []
+    straight = SkillTrainer(config, data)
+    assert straight.run(on_step=lambda r: seen.append(r.phase))
+    assert seen.count("warm_start") == 7 and seen.index("warm_start") > seen.index("loop")
+    assert seen.index("policy") > seen.index("warm_start")
+    plain = config_with(config, algorithm="doi")
+    assert straight.progress().total_steps == SkillTrainer(plain, data).total_steps() + 7
+    first = SkillTrainer(config, data)  # stopped in the new phase, resumed from its state
+    first.run(should_stop=lambda: first.progress().phase == "warm_start"
+              and first.progress().step == 3)
+    resumed = SkillTrainer(config, data)
+    resumed.load_state_dict(first.state_dict())
+    assert resumed.run()
+    want = straight.outcome().policies.state_dict()
+    assert all(torch.equal(v, resumed.outcome().policies.state_dict()[k]) for k, v in want.items())
+
+
+def config_with(config: Any, **changes: Any) -> Any:
+    return dataclasses.replace(config, **changes)
 
 
 def test_total_steps_and_steps_done_walk_the_same_phases(tmp_path: Path) -> None:

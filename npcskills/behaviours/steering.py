@@ -21,6 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
+from npcskills.behaviours import quadruped, walker
 from npcskills.envs.base import Action, CharacterEnv, Obs
 
 AXIS_STEP = 0.01
@@ -107,9 +108,7 @@ class WalkerSteering:
     lift_range = 0.6  # relative
 
     def start(self, env: CharacterEnv, rng: np.random.Generator) -> None:
-        from npcskills.behaviours.walker import EXPERT_PARAMS, GaitController
-
-        self._gait = GaitController(env, rng, EXPERT_PARAMS)
+        self._gait = walker.GaitController(env, rng, walker.EXPERT_PARAMS)
         self._base = self._gait.params  # with this episode's jitter
         self._blend = _Blend(len(self.axes), env.control_dt)
 
@@ -143,9 +142,7 @@ class QuadrupedSteering:
     retune_below = 1e-4  # smallest parameter change that rebuilds the gait tables
 
     def start(self, env: CharacterEnv, rng: np.random.Generator) -> None:
-        from npcskills.behaviours.quadruped import EXPERT_PARAMS, TrotController
-
-        self._gait = TrotController(env, rng, EXPERT_PARAMS)
+        self._gait = quadruped.TrotController(env, rng, quadruped.EXPERT_PARAMS)
         self._base = self._gait.params
         self._blend = _Blend(2, env.control_dt)
         self._dt = env.control_dt

@@ -15,14 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from npcskills import envs
+from npcskills import characters
+from npcskills.algorithms import ALGORITHMS
 from npcskills.config.schema import LEAVE_OUT, WEIGHTS, TrainConfig
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
 from npcskills.errors import UserError
 from npcskills.fileio import not_a_file
 from npcskills.stacking import HISTORY_MAX
-from npcskills.train.algorithms import ALGORITHMS
 
 SEED_MAX = 2**32 - 1
 PATH_MAX_BYTES = 4096  # Linux PATH_MAX
@@ -104,7 +104,7 @@ _PATH_WHY = (
 _GAIN_WHY = "gains on an error scaled by epsilon"
 
 BOUNDS: dict[str, Bound] = {
-    "algorithm": Bound("the trainer knows these (npcskills/train/algorithms.py)",
+    "algorithm": Bound("the trainer knows these (npcskills/algorithms.py)",
                        text=f"one of {', '.join(ALGORITHMS)}"),
     "skills": Bound(
         "every skill is a member of each batched network and a class of the skill "
@@ -118,7 +118,7 @@ BOUNDS: dict[str, Bound] = {
     "seed": Bound(_SEED_WHY, 0, SEED_MAX),
     "character": Bound(
         "the built-in characters; null reads a game's own files",
-        text=f"one of {', '.join(envs.CHARACTER_NAMES)}, or null",
+        text=f"one of {', '.join(characters.names())}, or null",
     ),
     "data.dataset": Bound(
         _PATH_WHY,
@@ -229,7 +229,7 @@ def validate(config: TrainConfig) -> None:
         problem = None if value is None else path_problem(value)
         if problem is not None:
             raise UserError(f"'data.{key}' {problem}: {BOUNDS['data.' + key].why}")
-    known = envs.CHARACTER_NAMES  # read now: a recipe may add one at run time
+    known = characters.names()  # read now: a recipe may add one at run time
     if config.character is not None and config.character not in known:
         raise UserError(f"'character' must be one of {', '.join(known)} or null, "
                         f"got {config.character!r}: {BOUNDS['character'].why}")

@@ -39,8 +39,8 @@ __all__ = [
 
 # -- configs from before the sections ------------------------------------------------------
 def from_flat(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
-    """``raw`` with its flat keys moved into their sections, and a note naming them (none
-    when there were none). A key given both ways is an error."""
+    """``raw`` with its flat keys moved into their sections, and those keys as
+    ``"old -> new"`` (none when there were none). A key given both ways is an error."""
     moved: list[str] = []
     out = {k: v for k, v in raw.items() if k not in FLAT_KEYS}
     for key, value in raw.items():
@@ -56,13 +56,16 @@ def from_flat(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
                             "before the config had sections); give it once")
         node[name] = convert(value) if convert is not None else value
         moved.append(f"{key} -> {dotted}")
+    return out, moved
+
+
+def flat_note(moved: list[str]) -> list[str]:
+    """The one note about keys of the flat form that were read in their sections."""
     if not moved:
-        return out, []
+        return []
     shown = ", ".join(moved[:4]) + (f" and {len(moved) - 4} more" if len(moved) > 4 else "")
-    return out, [f"read {len(moved)} key(s) of the flat form in their sections ({shown}); "
-                 "`npcskills init` writes the sectioned form (docs/training.md)"]
-
-
+    return [f"read {len(moved)} key(s) of the flat form in their sections ({shown}); "
+            "`npcskills init` writes the sectioned form (docs/training.md)"]
 
 
 # -- reading -----------------------------------------------------------------------------------
@@ -131,9 +134,9 @@ def _hint(key: str, names: list[str], prefix: str) -> str:
 def config_from_dict(raw: dict[str, Any], notes: list[str] | None = None) -> TrainConfig:
     """The checked config of a mapping (flat keys moved into their sections; the note about
     that appended to ``notes``)."""
-    sectioned, said = from_flat(raw)
+    sectioned, moved = from_flat(raw)
     if notes is not None:
-        notes.extend(said)
+        notes.extend(flat_note(moved))
     config: TrainConfig = _from_dict(TrainConfig, sectioned)
     validate(config)
     return config
@@ -210,9 +213,9 @@ def load_config(
     asked = parse_overrides(overrides)
     try:
         # each in today's form first, so that a flat --set overrides the file's sectioned key
-        from_file, file_notes = from_flat(from_file)
-        asked, set_notes = from_flat(asked)
-        said += file_notes + [f"--set: {note}" for note in set_notes]
+        from_file, moved = from_flat(from_file)
+        asked, moved_set = from_flat(asked)
+        said += flat_note(moved + [f"{m} (--set)" for m in moved_set])
         raw = _merge(from_file, asked)
         config = config_from_dict(raw)
     except UserError as exc:

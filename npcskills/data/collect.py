@@ -13,9 +13,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 import npcskills
 from npcskills import envs
+from npcskills import progress as progress_module
 from npcskills.behaviours import MIXED, behaviour_factory, behaviour_names, mixed_episode_behaviours
 from npcskills.data.dataset import DatasetMetadata, OfflineDataset
 from npcskills.data.traces import ExpertTraces
@@ -90,11 +92,7 @@ def collect(
     metrics: list[float] = []
     falls = 0
     start = time.perf_counter()
-    from tqdm import tqdm
-
-    from npcskills.progress import stderr_is_terminal
-
-    bar_on = progress and stderr_is_terminal()
+    bar_on = progress and progress_module.stderr_is_terminal()
     if progress and not bar_on:  # a file or a pipe: one line, not every refresh of a bar
         print(f"collect {character}/{behaviour}: {episodes} episodes", file=sys.stderr)
     bar = tqdm(

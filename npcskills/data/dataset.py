@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from npcskills import characters
 from npcskills.data import checks
 from npcskills.data.npyfolder import is_npy_folder, read_npy_folder, write_npy_folder
 from npcskills.data.npz import read_npz, write_npz
@@ -117,14 +118,12 @@ def check_against_character(where: str, meta: DatasetMetadata) -> None:
     """A dataset that names a character must carry exactly that character's features."""
     if meta.env is None:
         return
-    from npcskills.envs import CHARACTER_NAMES, character_class
-
-    if meta.env not in CHARACTER_NAMES:
+    if meta.env not in characters.names():
         raise UserError(
             f"{where}: metadata.env '{meta.env}' is not a character "
-            f"({', '.join(CHARACTER_NAMES)}); use null for a game's own logs"
+            f"({', '.join(characters.names())}); use null for a game's own logs"
         )
-    cls = character_class(meta.env)
+    cls = characters.character_class(meta.env)
     for field_name, ours, theirs in (
         ("observation_names", meta.observation_names, cls.observation_names),
         ("action_names", meta.action_names, cls.action_names),

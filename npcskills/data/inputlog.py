@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from npcskills import characters
+from npcskills.behaviours.steering import STEERING
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text
 from npcskills.untrusted import read_json
@@ -77,9 +79,6 @@ class InputLog:
 
 def parse(body: Any, where: str) -> InputLog:
     """An :class:`InputLog` from its JSON value, every field checked against its bound."""
-    from npcskills.behaviours.steering import STEERING
-    from npcskills.envs import CHARACTER_NAMES, character_class
-
     if not isinstance(body, dict):
         raise UserError(f"{where}: an input log is a JSON object")
     if body.get("format") != FORMAT or body.get("version") != VERSION:
@@ -91,10 +90,11 @@ def parse(body: Any, where: str) -> InputLog:
     if unknown:
         raise UserError(f"{where}: unknown field '{unknown[0]}'")
     character = body.get("character")
-    if character not in CHARACTER_NAMES:
-        raise UserError(f"{where}: field 'character' must be one of {', '.join(CHARACTER_NAMES)}")
+    if character not in characters.names():
+        known = ", ".join(characters.names())
+        raise UserError(f"{where}: field 'character' must be one of {known}")
     seed = _integer(where, "seed", body.get("seed"), 0, MAX_SEED)
-    dt = character_class(character).control_dt
+    dt = characters.character_class(character).control_dt
     if body.get("control_dt") != dt:
         raise UserError(f"{where}: field 'control_dt' must be {dt} (the {character}'s)")
     axes = tuple(a.name for a in STEERING[character].axes)
@@ -155,14 +155,9 @@ def _axis_value(value: Any) -> bool:
 
 
 def max_episode_steps(character: str) -> int:
-    """The character's time limit in control steps (its registered ``TimeLimit``)."""
-    import gymnasium as gym
-
-    from npcskills.envs import env_id
-
-    steps = gym.spec(env_id(character)).max_episode_steps
-    assert steps is not None
-    return int(steps)
+    """The character's time limit in control steps (what its ``TimeLimit`` is registered
+    with)."""
+    return characters.MAX_EPISODE_STEPS[character]
 
 
 def log_path_for(traces: str | Path) -> Path:

@@ -18,6 +18,7 @@ command reads it cannot be caught by numpy (the kernel stops the process with SI
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import os
@@ -123,7 +124,6 @@ def report_sigbus(folder: Path) -> None:
         _MAPPED.append(str(folder))
     if _SIGBUS_HANDLER or not hasattr(signal, "SIGBUS") or sys.platform == "win32":
         return
-    import ctypes
 
     def on_sigbus(signum: int) -> None:  # runs in the faulting thread: write and leave
         names = ", ".join(short_path(m) for m in _MAPPED)

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from npcskills import characters
 from npcskills.data import checks
 from npcskills.data.npz import read_npz, write_npz
 from npcskills.errors import UserError
@@ -182,11 +183,9 @@ class ExpertTraces:
 
 
 def _character_features(where: str, env: str) -> tuple[str, ...]:
-    from npcskills.envs import CHARACTER_NAMES, character_class
-
-    if env not in CHARACTER_NAMES:
+    if env not in characters.names():
         raise UserError(f"{where}: metadata.env '{env}' is not a character; use null")
-    return character_class(env).observation_names
+    return characters.character_class(env).observation_names
 
 
 def _read_csv(path: Path) -> ExpertTraces:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pymunk
+from PIL import Image, ImageDraw
 
 from npcskills.envs.base import Action, CharacterEnv, Obs
 
@@ -246,8 +247,6 @@ class RunnerEnv(CharacterEnv):
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode != "rgb_array":
             return None
-        from PIL import Image, ImageDraw  # only pictures need Pillow
-
         scale, margin = 25.0, 10
         w, h = self.arena_size
         size = (int(w * scale) + 2 * margin, int(h * scale) + 2 * margin)

@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pymunk
+from PIL import Image, ImageDraw
 
 from npcskills.envs.base import Action, CharacterEnv, Obs
 
@@ -377,8 +378,6 @@ class WalkerEnv(CharacterEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from PIL import Image, ImageDraw
-
         assert self._torso is not None
         width, height, scale = 320, 240, 200.0  # pixels per metre
         cx = self._torso.position.x

@@ -7,7 +7,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from npcskills.envs import character_class
+from npcskills.envs.runner import RunnerEnv
+from npcskills.errors import UserError
 from npcskills.evaluate import pictures
 from npcskills.evaluate.evaluation import (
     BLOCKER_POSITIONS,
@@ -32,8 +36,6 @@ def run_eval(
     other = load_for_eval(baseline) if baseline is not None else None
     if other is not None and other.character != run.character:
         raise _mismatch(run, other)
-    import torch
-
     torch.set_num_threads(1)
     result, rollouts = evaluate(run, episodes, seed, blocked)
     if other is not None:
@@ -47,8 +49,6 @@ def run_eval(
 
 
 def _mismatch(run: CompletedRun, other: CompletedRun) -> Exception:
-    from npcskills.errors import UserError
-
     return UserError(
         f"--baseline {other.path} is a {other.character} run, "
         f"{run.path} a {run.character} run"
@@ -59,8 +59,6 @@ def draw(
     run: CompletedRun, rollouts: list[list[Episode]], out: Path, seed: int, blocked: bool
 ) -> list[str]:
     """Every picture of the evaluation; returns the file names written under ``out``."""
-    from npcskills.envs import character_class
-
     cls = character_class(run.simulator)
     written: list[str] = []
     every = max(1, round(1.0 / (cls.control_dt * pictures.GIF_FPS)))
@@ -110,8 +108,6 @@ def draw(
                 ]
                 for z in range(run.skills)
             ]
-            from npcskills.envs.runner import RunnerEnv
-
             obstacles = RunnerEnv(**kwargs).obstacles  # type: ignore[arg-type]
             pictures.runner_trajectories(
                 expert,
@@ -148,8 +144,6 @@ def _row(result: dict[str, Any], z: int, style: list[str]) -> list[str]:
 
 def table(result: dict[str, Any]) -> str:
     """Skills side by side with the baseline's, then the summary figures."""
-    from npcskills.envs import character_class
-
     cls = character_class(result["env"])
     style = [f for f in cls.style_features if f in result["skills"][0]["style"]][:3]
     base = result.get("baseline")

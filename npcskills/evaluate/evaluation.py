@@ -22,8 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from numpy.typing import NDArray
 
+from npcskills.envs import character_class
 from npcskills.errors import UserError
 from npcskills.evaluate.metrics import (
     closest_pair_separation,
@@ -56,8 +58,6 @@ class TorchSkill:
     skill: int
 
     def act(self, inputs: NDArray[np.float32]) -> NDArray[np.float32]:
-        import torch
-
         saved = self.saved
         with torch.no_grad():
             x = torch.from_numpy(np.array(inputs, dtype=np.float32))  # [B, I], a copy
@@ -103,8 +103,6 @@ def _states(episodes: list[Episode]) -> NDArray[np.float32]:
 
 def expert_figures(run: CompletedRun) -> dict[str, Any]:
     """The expert traces' task metric and their divergence floor (half against half)."""
-    from npcskills.envs import character_class
-
     traces = run.traces
     cls = character_class(run.simulator)
     ids = np.unique(traces.episode_ids)

@@ -1,6 +1,8 @@
 """Pictures of a run: GIFs of every skill, trajectories, style time series, training curves,
-and how the skills' ratios split the offline data. Headless: matplotlib's Agg backend and
-Pillow; MuJoCo frames need ``MUJOCO_GL=egl`` (set by the CLI before mujoco is imported)."""
+and how the skills' ratios split the offline data. Headless: matplotlib's object interface
+(a ``Figure`` saved by its Agg canvas; no pyplot, so no global backend and no figure
+registry) and Pillow; MuJoCo frames need ``MUJOCO_GL=egl`` (set by the CLI before mujoco is
+imported)."""
 
 from __future__ import annotations
 
@@ -9,10 +11,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 from numpy.typing import NDArray
 from PIL import Image, ImageDraw
 
+from npcskills.envs.runner import RunnerEnv
 from npcskills.fileio import atomic_write_bytes
 
 MAX_GIF_BYTES = 2 * 1024 * 1024
@@ -26,13 +32,11 @@ PANEL_COLUMNS = 3
 Frame = NDArray[np.uint8]  # (H, W, 3)
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def figure(rows: int = 1, cols: int = 1, figsize: tuple[float, float] = (7, 4.8),
+           squeeze: bool = True) -> tuple[Figure, Any]:
+    """A new figure and its axes (as pyplot's ``subplots``, without pyplot)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(rows, cols, squeeze=squeeze)
 
 
 def gif_bytes(
@@ -124,12 +128,11 @@ def side_by_side(
 def _save_figure(fig: Any, path: Path) -> None:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
-    _pyplot().close(fig)
     atomic_write_bytes(path, buffer.getvalue())
 
 
 def colors(n: int) -> list[Any]:
-    cmap = _pyplot().get_cmap("tab10")
+    cmap = matplotlib.colormaps["tab10"]
     return [cmap(i % 10) for i in range(n)]
 
 
@@ -141,15 +144,12 @@ def runner_trajectories(
     title: str = "",
 ) -> None:
     """Top-down paths: expert traces (x, y) in grey, every skill in its own colour."""
-    from npcskills.envs.runner import RunnerEnv
-
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.8))
+    fig, ax = figure(figsize=(7, 4.8))
     w, h = RunnerEnv.arena_size
-    ax.add_patch(plt.Rectangle((0, 0), w, h, fill=False, lw=2, color="#444"))
-    ax.add_patch(plt.Circle(RunnerEnv.goal_center, RunnerEnv.goal_radius, color="#9d9", alpha=0.6))
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=2, color="#444"))
+    ax.add_patch(Circle(RunnerEnv.goal_center, RunnerEnv.goal_radius, color="#9d9", alpha=0.6))
     for ox, oy, r in obstacles:
-        ax.add_patch(plt.Circle((ox, oy), r, color="#777"))
+        ax.add_patch(Circle((ox, oy), r, color="#777"))
     for i, xy in enumerate(expert):
         ax.plot(
             xy[:, 0],
@@ -186,8 +186,7 @@ def style_time_series(
     path: Path,
 ) -> None:
     """Per skill, each style feature over time (mean over episodes, as long as all last)."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(features), 1, figsize=(7, 2.4 * len(features)), squeeze=False)
+    fig, axes = figure(len(features), 1, figsize=(7, 2.4 * len(features)), squeeze=False)
     for z, (episodes, c) in enumerate(zip(series, colors(len(series)))):
         length = min(len(e) for e in episodes)
         mean = np.mean([e[:length] for e in episodes], axis=0)  # (T, F)
@@ -207,10 +206,9 @@ def training_curves(lines: list[dict[str, float]], epsilon: float, path: Path) -
     from the rows of ``metrics.jsonl``. False when the run has no loop iterations to draw."""
     if not lines:
         return False
-    plt = _pyplot()
     skills = sum(1 for k in lines[0] if k.startswith("train/kl/"))
     it = [m["iteration"] for m in lines]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+    fig, axes = figure(1, 3, figsize=(13, 3.4))
     for z, c in zip(range(skills), colors(skills)):
         axes[0].plot(it, [m[f"train/kl/{z}"] for m in lines], color=c, label=f"skill {z}")
         axes[1].plot(it, [m[f"train/imitation_weight/{z}"] for m in lines], color=c)
@@ -235,12 +233,11 @@ def training_curves(lines: list[dict[str, float]], epsilon: float, path: Path) -
 def ratio_split(log_eta: NDArray[np.float32], path: Path, points: int = 3000) -> None:
     """Offline samples on the x-axis, grouped by the skill that weights them most, one line
     per skill's ratio: how the skills share out the data."""
-    plt = _pyplot()
     eta = np.exp(log_eta.astype(np.float64))  # (Z, N)
     owner = eta.argmax(axis=0)
     order = np.lexsort((-eta.max(axis=0), owner))
     pick = order[:: max(1, len(order) // points)]
-    fig, ax = plt.subplots(figsize=(9, 3.2))
+    fig, ax = figure(figsize=(9, 3.2))
     for z, c in zip(range(len(eta)), colors(len(eta))):
         ax.plot(np.arange(len(pick)), eta[z, pick], color=c, lw=0.8, label=f"eta_{z}")
     bounds = np.flatnonzero(np.diff(owner[pick])) + 0.5

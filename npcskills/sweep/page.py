@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from npcskills.evaluate.pictures import colors, figure
 from npcskills.evaluate.report import _STYLE, _num, _table
 from npcskills.fileio import atomic_write_text
 from npcskills.sweep.results import PAGE_FILE, keeps_the_task, series_key
@@ -32,17 +33,14 @@ PANELS: list[tuple[str, Any]] = [
 
 def _tradeoff_png(content: dict[str, Any]) -> bytes | None:
     """The panels over epsilon: per series, the mean over seeds, bars from min to max."""
-    from npcskills.evaluate.pictures import _pyplot, colors
-
     done = [t for t in content["trials"] if t["status"] == "completed" and t["figures"]]
     if not done:
         return None
     panels = [(label, get) for label, get in PANELS if any(get(t["figures"]) is not None
                                                            for t in done)]
-    plt = _pyplot()
     cols = 3
     rows = math.ceil(len(panels) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    fig, axes = figure(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
     keys = sorted({series_key(t) for t in done})
     palette = colors(len(keys))
     positive = all(float(t["epsilon"]) > 0 for t in done)
@@ -78,7 +76,6 @@ def _tradeoff_png(content: dict[str, Any]) -> bytes | None:
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=90)
-    plt.close(fig)
     return buffer.getvalue()
 
 

@@ -20,6 +20,7 @@ from npcskills.config.bounds import check_data_paths
 from npcskills.config.loading import load_config, to_dict
 from npcskills.config.schema import TrainConfig
 from npcskills.errors import UserError
+from npcskills.untrusted import read_bytes
 
 MAX_TRIALS = 10_000
 MAX_SEEDS = 1000
@@ -150,8 +151,6 @@ def _texts(value: Any) -> bool:
 
 
 def config_sha256(path: Path) -> str:
-    from npcskills.untrusted import read_bytes
-
     return hashlib.sha256(read_bytes(path, 1024 * 1024)).hexdigest()
 
 

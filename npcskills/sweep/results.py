@@ -19,6 +19,7 @@ from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text, finite_for_json
 from npcskills.sweep.plan import PLAN_FILE, SweepPlan, TrialSpec
 from npcskills.sweep.trial import trial_run_dir
+from npcskills.untrusted import read_json
 
 RESULTS_FILE = "sweep.json"
 PAGE_FILE = "sweep.html"
@@ -133,12 +134,10 @@ def _trial_entry(
 def write_results(
     sweep_dir: Path, plan: SweepPlan, outcomes: dict[str, dict[str, Any]]
 ) -> dict[str, Any]:
-    """Write sweep.json and sweep.html; returns sweep.json's content."""
-    from npcskills.sweep.page import write_page
-
+    """Write sweep.json; returns its content (sweep.html is drawn from it:
+    :func:`npcskills.sweep.page.write_page`)."""
     content = build_results(sweep_dir, plan, outcomes)
     atomic_write_text(sweep_dir / RESULTS_FILE, json.dumps(content, indent=2) + "\n")
-    write_page(sweep_dir, content)
     return content
 
 
@@ -151,8 +150,6 @@ def read_failures(sweep_dir: Path, plan: SweepPlan) -> dict[str, str]:
     lines (none when there is no sweep.json yet). It is the only thing read from it (a
     completed trial's figures come from its run directory), and it must list the plan's
     trials: a sweep.json that disagrees with the plan is refused in one line."""
-    from npcskills.untrusted import read_json
-
     path = sweep_dir / RESULTS_FILE
     if not os.path.lexists(path):
         return {}

@@ -233,6 +233,7 @@ def run_sweep(
     sweep.json's content after writing sweep.json and sweep.html. Raises
     :class:`SweepInterrupted` after Ctrl-C, with the results so far written."""
     from npcskills.sweep.callback import echo_stderr
+    from npcskills.sweep.page import write_page
     from npcskills.sweep.results import write_results
 
     echo = echo or echo_stderr
@@ -249,6 +250,7 @@ def run_sweep(
         outcomes.update(_run_on_ray(sweep_dir, pending, address, cpus_per_trial,
                                     max_concurrent, num_cpus, echo))
     content = write_results(sweep_dir, plan, outcomes)
+    write_page(sweep_dir, content)
     missing = [t.name for t in plan.trials if t.name not in outcomes]
     if missing:
         raise SweepInterrupted(

@@ -9,6 +9,9 @@ with the same request reads the file instead of collecting again.
 from __future__ import annotations
 
 import hashlib
+import importlib
+import importlib.resources
+import inspect
 import json
 import os
 from dataclasses import dataclass
@@ -18,8 +21,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 import npcskills
+from npcskills import envs
+from npcskills.behaviours import base as behaviour_base
 from npcskills.config.bounds import check_data_paths
 from npcskills.config.schema import TrainConfig
+from npcskills.data import collect as collect_module
 from npcskills.data.checks import row_blocks
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.npyfolder import dataset_sha256
@@ -46,8 +52,6 @@ def _cached_collection(
     log: list[str],
     progress: bool,
 ) -> Path:
-    from npcskills.data.collect import collect, dataset_to_traces
-
     assert config.character is not None
     request = {
         "character": config.character,
@@ -64,9 +68,10 @@ def _cached_collection(
     if path.is_file():
         log.append(f"data: cached {path}")
         return path
-    dataset, summary = collect(config.character, behaviour, episodes, seed, progress=progress)
+    dataset, summary = collect_module.collect(config.character, behaviour, episodes, seed,
+                                              progress=progress)
     if state_only:
-        dataset_to_traces(dataset).save(path)
+        collect_module.dataset_to_traces(dataset).save(path)
     else:
         dataset.save(path)
     log.append(f"data: collected {summary.line()} -> {path}")
@@ -75,15 +80,8 @@ def _cached_collection(
 
 def _code_fingerprint(character: str) -> str:
     """sha256 of the code that determines collected data, so an edit invalidates the cache."""
-    import importlib.resources
-    import inspect
-
-    from npcskills.behaviours import base as behaviour_base
-    from npcskills.data import collect as collect_module
-    from npcskills.envs import character_class
-
     modules = [
-        inspect.getmodule(character_class(character)),
+        inspect.getmodule(envs.character_class(character)),
         importlib.import_module(f"npcskills.behaviours.{character}"),
         behaviour_base,
         collect_module,

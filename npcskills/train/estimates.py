@@ -17,8 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from npcskills.algorithms import Algorithm
 from npcskills.train import dice
-from npcskills.train.algorithms import Algorithm
 from npcskills.train.rows import Rows, in_chunks
 from npcskills.train.shaping import TrainingData
 from npcskills.train.state import TrainerState

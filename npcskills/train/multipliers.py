@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from npcskills.algorithms import Algorithm
 from npcskills.config.schema import CONSTRAINT_TOLERANCE, TrainConfig
 from npcskills.train import dice
-from npcskills.train.algorithms import Algorithm
 from npcskills.train.state import TrainerState
 
 EPSILON_FLOOR = 0.05  # the PID terms' scale for epsilon near 0 (nats)

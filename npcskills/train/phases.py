@@ -14,8 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+from npcskills.algorithms import Algorithm
 from npcskills.config.schema import TrainConfig
-from npcskills.train.algorithms import Algorithm
 from npcskills.train.estimates import Estimates
 from npcskills.train.multipliers import Multipliers
 from npcskills.train.shaping import Sampler, TrainingData

@@ -2,7 +2,7 @@
 
 :class:`SkillTrainer` builds everything from a config and the prepared data, then
 :meth:`SkillTrainer.run` drives the algorithm's phases in order
-(:mod:`npcskills.train.algorithms`): each phase is an object with its steps and its finish
+(:mod:`npcskills.algorithms`): each phase is an object with its steps and its finish
 (:mod:`npcskills.train.phases`), and every position of the schedule is part of the
 :class:`~npcskills.train.state.TrainerState`, so :meth:`state_dict` taken between any two
 gradient steps resumes exactly. Callers read the run through a narrow interface
@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from npcskills.algorithms import ALGORITHMS, PHASES, Algorithm
 from npcskills.config.schema import TrainConfig
 from npcskills.networks import EnsembleMLP, TanhGaussianPolicies
-from npcskills.train.algorithms import ALGORITHMS, PHASES, Algorithm
 from npcskills.train.data import PreparedData
 from npcskills.train.doi_loop import LoopPhase, SkillInitPhase
 from npcskills.train.estimates import Estimates
@@ -43,7 +43,7 @@ PHASE_TYPES: dict[str, Callable[[Context, Tensor | None], Phase]] = {
     "loop": lambda ctx, _: LoopPhase(ctx),
     "policy": lambda ctx, left_out: PolicyPhase(ctx, left_out),
 }
-"""Every phase name of :data:`~npcskills.train.algorithms.PHASES` -> how it is built (from
+"""Every phase name of :data:`~npcskills.algorithms.PHASES` -> how it is built (from
 the context and the rows behaviour cloning leaves out)."""
 
 
