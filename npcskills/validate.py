@@ -201,7 +201,6 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     """Phase 0 by the trainer on the fit rows; accuracy on the held-out rows."""
     started = time.perf_counter()
     torch.set_num_threads(config.optimiser.threads)  # as train does: fixed, so the figures repeat
-    torch.use_deterministic_algorithms(True)
     ds, seed = data.dataset, config.seed
     fit_o, held_o = _split(ds.episode_ids, HOLDOUT_SHARE, seed)
     fit_e, held_e = _split(data.traces.episode_ids, HOLDOUT_SHARE, seed)

@@ -169,6 +169,10 @@ BOUNDS: dict[str, Bound] = {
     "loop.skill_init_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "loop.outer_iterations": Bound("each iteration is hundreds of steps and a checkpoint",
                                    0, 10_000),
+    "loop.settle_iterations": Bound(
+        "iterations in a row that must be settled before the loop stops; 100 is past any "
+        "outer_iterations a CPU finishes in a day", 0, 100,
+    ),
     "loop.value_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "loop.skill_steps": Bound(_STEPS_WHY, 0, 10_000_000),
     "loop.discriminator_heads": Bound("an ensemble of skill discriminators", 1, 64),
@@ -181,6 +185,14 @@ BOUNDS: dict[str, Bound] = {
         "accepted", -5, 5,
     ),
     "extraction.steps": Bound(_STEPS_WHY, 0, 10_000_000),
+    "extraction.patience": Bound(
+        "checks in a row without a fall of the held-out loss; at the default check_every "
+        "1000 checks is 250,000 steps", 0, 1000,
+    ),
+    "extraction.check_every": Bound(
+        "steps between checks; each check is a pass over up to 16,384 held-out rows",
+        1, 1_000_000,
+    ),
     "extraction.weights": Bound("the two weightings behaviour cloning knows", choices=WEIGHTS),
     "extraction.leave_out": Bound(
         "train.log says how many rows it takes out", choices=LEAVE_OUT,

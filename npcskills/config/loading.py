@@ -22,6 +22,7 @@ import yaml
 
 from npcskills.config.bounds import path_problem, unused_keys, validate
 from npcskills.config.schema import (
+    ADDED_SINCE_FLAT,
     CONSTRAINT_TOLERANCE,
     FLAT_KEYS,
     SECTIONS,
@@ -56,6 +57,12 @@ def from_flat(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
                             "before the config had sections); give it once")
         node[name] = convert(value) if convert is not None else value
         moved.append(f"{key} -> {dotted}")
+    if moved:  # the flat form: what it meant before the keys added since existed
+        for dotted, value in ADDED_SINCE_FLAT.items():
+            section, name = dotted.split(".")
+            node = out.setdefault(section, {})
+            if isinstance(node, dict):
+                node.setdefault(name, value)
     return out, moved
 
 
@@ -249,10 +256,13 @@ def to_dict(config: TrainConfig) -> dict[str, Any]:
 
 
 def normalised(raw: dict[str, Any]) -> dict[str, Any]:
-    """A saved config mapping (flat or sectioned) in today's sectioned form, for comparing
-    configs saved at different times (a resume's check); unknown keys are left as they are."""
-    sectioned, _ = from_flat(raw)
-    return sectioned
+    """A saved config mapping (flat or sectioned) in today's sectioned form with every key,
+    for comparing configs saved at different times (a resume's check); one that no longer
+    reads is returned as it is (and so differs)."""
+    try:
+        return to_dict(config_from_dict(raw))
+    except UserError:
+        return raw
 
 
 def dump_yaml(config: TrainConfig) -> str:

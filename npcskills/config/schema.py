@@ -101,7 +101,12 @@ class LoopConfig:
     """Steps fitting the skill discriminator to a k-means partition of the diversity
     features before the loop (symmetry breaking; 0 starts from its random initialisation)."""
     outer_iterations: int = 18
-    """K, iterations of the alternating loop."""
+    """K, the most iterations of the alternating loop (fewer when it settles)."""
+    settle_iterations: int = 3
+    """Stop the loop early once, for this many iterations in a row, every skill's KL is
+    within 1.1 epsilon and its ratios moved by less than 5% (total variation between
+    consecutive iterations); 0: always run ``outer_iterations`` (docs/training.md, "When
+    training stops")."""
     value_steps: int = 300
     """Phase 1 gradient steps per outer iteration (warm-started)."""
     skill_steps: int = 100
@@ -127,7 +132,15 @@ class ExtractionConfig:
     """Policy extraction: each skill's policy by behaviour cloning of its weighted data."""
 
     steps: int = 6000
-    """Weighted behaviour-cloning gradient steps of the skill policies."""
+    """The most weighted behaviour-cloning gradient steps of the skill policies (fewer when
+    the held-out loss stops falling)."""
+    patience: int = 3
+    """Stop behaviour cloning once the weighted loss on held-out episodes (the skill
+    discriminator's) has not fallen by 0.1% for this many checks in a row; the policies
+    then clone only the other episodes. 0: always run ``steps``, on every episode
+    (docs/training.md, "When training stops")."""
+    check_every: int = 250
+    """Behaviour-cloning steps between two held-out checks."""
     weights: str = ROW
     """What each row is weighted by: ``row``, its skill's ratio (clipped by
     ``ratios.log_ratio_clip``); ``episode``, its skill's mean weight over the row's episode,
@@ -259,3 +272,7 @@ FLAT_KEYS: dict[str, tuple[str, Callable[[Any], Any] | None]] = {
 }
 """Every key of the flat configs before the sections -> its place now (and how its value
 reads there: the two switches became choices)."""
+
+ADDED_SINCE_FLAT: dict[str, Any] = {"loop.settle_iterations": 0, "extraction.patience": 0}
+"""Keys added since the flat form, and the value that means what a flat config meant: a
+flat config (and every run directory that holds one) stops nowhere early."""

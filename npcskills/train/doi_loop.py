@@ -69,11 +69,19 @@ class SkillInitPhase:
         return True
 
 
+RATIO_TOLERANCE = 0.05
+"""A skill's ratios have stopped moving when consecutive iterations' weighted data differ by
+less than this total variation, 0.5 mean_N |eta_t - eta_{t-1}| (0: the same, 1: disjoint)."""
+
+
 class LoopPhase:
     """Each iteration: ``value_steps`` Phase-1 steps, the skills' ratios from V_z (a full
     pass), ``skill_steps`` Phase-2 steps, then the iteration's metrics and the multiplier
-    step. After the last iteration a skill above its budget falls back to its last iterate
-    within it (:meth:`npcskills.train.multipliers.Multipliers.settle`)."""
+    step. The loop ends after ``outer_iterations``, or earlier once it has settled for
+    ``settle_iterations`` iterations in a row: every skill's KL within
+    CONSTRAINT_TOLERANCE x epsilon and its ratios moved by less than :data:`RATIO_TOLERANCE`.
+    At the end a skill above its budget falls back to its last iterate within it
+    (:meth:`npcskills.train.multipliers.Multipliers.settle`)."""
 
     name = "loop"
 
@@ -82,6 +90,7 @@ class LoopPhase:
         loop = ctx.config.loop
         self.value_steps, self.skill_steps = loop.value_steps, loop.skill_steps
         self.iterations = loop.outer_iterations
+        self.settle = loop.settle_iterations
         self.reward: Tensor | None = None  # [Z, R] this iteration's R_z, derived, not saved
 
     def total(self) -> int:
@@ -113,6 +122,10 @@ class LoopPhase:
         if self.value_steps == 0 and self.skill_steps == 0:
             self._update_ratios(state)
         self._finish_iteration(state)
+        if self.settle and state.settled >= self.settle and state.iteration < self.iterations:
+            state.stopped[self.name] = state.iteration
+            self.ctx.multipliers.settle(state)
+            return True
         return False
 
     def _reward(self, state: TrainerState) -> Tensor:
@@ -121,7 +134,11 @@ class LoopPhase:
         return self.reward
 
     def _update_ratios(self, state: TrainerState) -> None:
-        state.log_eta = all_log_ratios(self.ctx, state.networks.values, self._reward(state))
+        new = all_log_ratios(self.ctx, state.networks.values, self._reward(state))
+        if self.settle:
+            state.ratio_change = [float(v) for v in total_variation(
+                state.log_eta, new, self.ctx.data.log_count)]
+        state.log_eta = new
         state.ratio_weights = self.ctx.multipliers.weights(state.mu).clone()
 
     def _skill_step(self, state: TrainerState) -> float:
@@ -137,7 +154,14 @@ class LoopPhase:
     def _finish_iteration(self, state: TrainerState) -> None:
         phi = self.ctx.read.kl(state)
         # recorded before the multiplier step: the weights beside phi are those behind it
-        state.history.append(iteration_metrics(self.ctx, state, phi))
+        row = iteration_metrics(self.ctx, state, phi)
+        if self.settle:
+            for z, change in enumerate(state.ratio_change):
+                row[f"train/ratio_change/{z}"] = change
+            calm = state.ratio_change and max(state.ratio_change) < RATIO_TOLERANCE
+            within = all(self.ctx.multipliers.within(row))
+            state.settled = state.settled + 1 if calm and within else 0
+        state.history.append(row)
         self.ctx.multipliers.after_iteration(state, phi)
         state.iteration += 1
         state.step = 0
@@ -149,14 +173,15 @@ def phase1_reward(ctx: Context, state: TrainerState) -> Tensor:
     """R_z(s, a) for every skill and sample, [Z, R] (q and mu are fixed in Phase 1).
     The absorbing state has no diversity features: its r_div is 0 (q uniform)."""
     z, beta = ctx.config.skills, ctx.config.experimental.disdain_beta
-    parts = []
+    r_div = torch.zeros(z, ctx.data.rows)  # [Z, R]: the absorbing row keeps 0
+    start = 0
     for log_q_heads in ctx.read.skill_log_probs(state):  # [K, C, Z]
         log_q = torch.logsumexp(log_q_heads, dim=0) - math.log(log_q_heads.shape[0])  # mean q
-        r_div = dice.diversity_reward(log_q, z).T  # [Z, C]
+        part = dice.diversity_reward(log_q, z).T  # [Z, C]
         if beta > 0:  # bounds.validate: DISDAIN needs two heads or more
-            r_div = r_div + beta * dice.disdain_bonus(log_q_heads)
-        parts.append(r_div)
-    r_div = F.pad(torch.cat(parts, dim=1), (0, ctx.data.rows - ctx.data.n))  # [Z, R]
+            part = part + beta * dice.disdain_bonus(log_q_heads)
+        r_div[:, start : start + part.shape[1]] = part
+        start += part.shape[1]
     w = ctx.multipliers.weights(state.mu)[:, None]  # [Z, 1]
     # The Lagrangian of Phase 3, (1 - w) E[r_div] + w (epsilon - KL(d_z || d_E)), is
     # (1 - w) E[r_div] + w E[log eta_E] - w KL(d_z || d_O): the KL to d_O carries the
@@ -181,3 +206,24 @@ def iteration_metrics(ctx: Context, state: TrainerState, phi: Tensor) -> dict[st
     metrics["train/expert_accuracy"] = state.expert_accuracy
     metrics["train/recent_loss"] = float(np.mean(state.recent)) if state.recent else math.nan
     return metrics
+
+
+@torch.no_grad()
+def total_variation(log_a: Tensor, log_b: Tensor, log_count: Tensor | None) -> Tensor:
+    """[Z] 0.5 mean_N |eta_a - eta_b| of two sets of normalised ratios [Z, R] (the rows
+    weighted by what they stand for): the total variation between the skills' weighted
+    data of two iterations. By blocks of rows: no [Z, R] temporary at 10M rows."""
+    total = torch.zeros(log_a.shape[0], dtype=torch.float64)
+    rows = log_a.shape[1]
+    for start in range(0, rows, TV_BLOCK):
+        part = slice(start, min(rows, start + TV_BLOCK))
+        diff = (log_a[:, part].exp() - log_b[:, part].exp()).abs()
+        if log_count is not None:
+            diff = diff * log_count[part].exp()
+        total += diff.sum(dim=1, dtype=torch.float64)
+    mass = rows if log_count is None else float(log_count.exp().sum())
+    return (0.5 * total / mass).float()
+
+
+TV_BLOCK = 1 << 18
+"""Rows per block of :func:`total_variation`."""

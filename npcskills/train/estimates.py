@@ -19,6 +19,7 @@ from torch import Tensor
 
 from npcskills.algorithms import Algorithm
 from npcskills.train import dice
+from npcskills.train.heap import release_free_memory
 from npcskills.train.rows import Rows, in_chunks
 from npcskills.train.shaping import TrainingData
 from npcskills.train.state import TrainerState
@@ -34,8 +35,20 @@ class Estimates:
 
     @torch.no_grad()
     def chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor | Rows) -> Tensor:
-        """fn over the rows of x in chunks, concatenated along the last dim's predecessor."""
-        return torch.cat([fn(part) for part in in_chunks(x, self.chunk)], dim=-1)
+        """fn over the rows of x in chunks, each written into one preallocated output along
+        its last dim (a list of parts and a cat would hold the result twice, and leave
+        thousands of chunk-sized blocks in the C heap: heap.py)."""
+        out: Tensor | None = None
+        start = 0
+        for part in in_chunks(x, self.chunk):
+            y = fn(part)
+            if out is None:
+                out = torch.empty(*y.shape[:-1], len(x), dtype=y.dtype)
+            out[..., start : start + y.shape[-1]] = y
+            start += y.shape[-1]
+        assert out is not None and start == len(x)
+        release_free_memory()
+        return out
 
     def weights(self, log_eta: Tensor) -> Tensor:
         """The log-weights that the skill discriminator, k-means and BC use: ``log_eta``

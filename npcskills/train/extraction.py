@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -24,6 +25,12 @@ from npcskills.train.state import TrainerState
 
 Weights = Callable[[Tensor], Tensor]
 """Row indices [Z, B] -> each skill's behaviour-cloning weights of those rows [Z, B]."""
+
+HELD_OUT_ROWS = 16384
+"""At most this many held-out rows (evenly spaced) score a check of the policies."""
+IMPROVEMENT = 1e-3
+"""A check improves on the best before it when some skill's held-out loss fell by more than
+this share of (1 + |its best|)."""
 
 SNAPSHOT_FRACTIONS = (1 / 2, 2 / 3, 5 / 6, 1.0)
 """Where in the policy phase the snapshots for selection by rollouts are taken (the last is
@@ -84,11 +91,26 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
 
 
 class PolicyPhase:
+    """Weighted behaviour cloning for at most ``extraction.steps`` steps. With
+    ``extraction.patience`` P > 0 the policies clone only the rows outside the held-out
+    episodes (the skill discriminator's, :mod:`npcskills.train.shaping`), every
+    ``check_every`` steps their weighted loss on those episodes is scored, and the phase
+    ends once P checks in a row have not improved on the best (:func:`stalled`). A run
+    from files without held-out episodes (a single episode) trains to the end."""
+
     name = "policy"
 
     def __init__(self, ctx: Context, left_out: Tensor | None) -> None:
         self.ctx, self.left_out = ctx, left_out
-        self.steps = ctx.config.extraction.steps
+        extraction = ctx.config.extraction
+        self.steps, self.every = extraction.steps, extraction.check_every
+        held = ctx.data.holdout_rows
+        self.patience = extraction.patience if len(held) else 0
+        # what BC trains on: every row, or (stopping on held-out loss) the fit rows only
+        self.rows = ctx.data.fit_rows if self.patience else None
+        pick = np.unique(np.linspace(0, len(held) - 1, min(len(held), HELD_OUT_ROWS))
+                         .astype(np.int64)) if self.patience else np.zeros(0, np.int64)
+        self.held = held[torch.from_numpy(pick)]  # [H] the rows a check scores
         selecting = ctx.config.experimental.policy_selection_episodes > 0
         self.snapshot_marks = snapshot_steps(self.steps) if selecting else ()
         self.weights: Weights | None = None  # built at the phase's first step, not saved
@@ -100,17 +122,23 @@ class PolicyPhase:
         return state.step
 
     def pending(self, state: TrainerState) -> bool:
-        return state.step < self.steps
+        return state.step < self.steps and self.name not in state.stopped
+
+    def _weights(self, state: TrainerState) -> Weights:
+        if self.weights is None:
+            self.weights = bc_weights(self.ctx, state, self.left_out)
+        return self.weights
 
     def step(self, state: TrainerState) -> float:
         ctx = self.ctx
-        if self.weights is None:
-            self.weights = bc_weights(ctx, state, self.left_out)
         z = ctx.config.skills
-        idx = ctx.sample.indices(z, ctx.data.n)  # [Z, B]
+        if self.rows is None:
+            idx = ctx.sample.indices(z, ctx.data.n)  # [Z, B]
+        else:
+            idx = self.rows[ctx.sample.indices(z, len(self.rows))]  # [Z, B]
         policies = state.networks.policies
         log_prob = policies.log_prob(ctx.data.policy.of(idx), ctx.data.unit_actions.gather(idx))
-        loss = -(self.weights(idx) * log_prob).mean(dim=1).sum()
+        loss = -(self._weights(state)(idx) * log_prob).mean(dim=1).sum()
         state.apply("policies", loss, ctx.config.optimiser.lr)
         return float(loss.detach()) / z
 
@@ -119,6 +147,33 @@ class PolicyPhase:
             state.policy_snapshots[state.step] = {
                 k: v.detach().clone() for k, v in state.networks.policies.state_dict().items()
             }
+        if self.patience and state.step % self.every == 0:
+            state.held_out.append(self.held_out_loss(state))
+            if stalled(state.held_out, self.patience):
+                state.stopped[self.name] = state.step
+
+    @torch.no_grad()
+    def held_out_loss(self, state: TrainerState) -> list[float]:
+        """[Z] each skill's weighted negative log-likelihood on the held-out rows."""
+        ctx, z = self.ctx, self.ctx.config.skills
+        idx = self.held.expand(z, len(self.held))  # [Z, H]
+        log_prob = state.networks.policies.log_prob(ctx.data.policy.of(idx),
+                                                    ctx.data.unit_actions.gather(idx))
+        w = self._weights(state)(idx)
+        loss = -(w * log_prob).sum(dim=1) / w.sum(dim=1).clamp_min(1e-30)
+        return [float(v) for v in loss]
 
     def finish(self, state: TrainerState) -> bool:
         return True
+
+
+def stalled(checks: list[list[float]], patience: int) -> bool:
+    """Whether the last ``patience`` checks ([checks][Z] held-out losses) each failed to
+    improve on the best before them by :data:`IMPROVEMENT` for every skill."""
+    if len(checks) <= patience:
+        return False
+    for k in range(len(checks) - patience, len(checks)):
+        best = [min(c[z] for c in checks[:k]) for z in range(len(checks[k]))]
+        if any(v < b - IMPROVEMENT * (1 + abs(b)) for v, b in zip(checks[k], best)):
+            return False
+    return True

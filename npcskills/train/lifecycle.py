@@ -37,7 +37,6 @@ from npcskills.config.schema import CONSTRAINT_TOLERANCE, TrainConfig
 from npcskills.errors import Diverged, Interrupted, UserError
 from npcskills.fileio import finite_for_json
 from npcskills.train.data import PreparedData, prepare
-from npcskills.train.heap import fix_mmap_threshold
 from npcskills.train.summary import (
     COVERAGE_ACCURACY,
     build_summary,
@@ -220,8 +219,9 @@ class _Run:
 
 def _setup_torch(config: TrainConfig) -> None:
     torch.set_num_threads(config.optimiser.threads)
-    torch.use_deterministic_algorithms(True)
-    fix_mmap_threshold()  # else the full-dataset passes fragment the heap (heap.py)
+    # no torch.use_deterministic_algorithms: on the CPU every op the trainer uses is
+    # deterministic already (the golden files reproduce bit for bit without it), and the
+    # flag imported torch._inductor (4 s at every start) and filled each new tensor with NaN
 
 
 def _prepare(config: TrainConfig, log: RunLog, quiet: bool) -> tuple[PreparedData, SkillTrainer]:
@@ -302,10 +302,22 @@ class _Display:
         self.total = where.total_steps
         self.phase, self.iteration = where.phase, where.iteration
         self.started = time.perf_counter()
+        self.stopped = set(where.stopped)  # said before a resume
         log(f"training: {self.total} gradient steps, from step {where.steps_done}",
             echo=not self.bar_on)
         self.bar = tqdm(total=self.total, initial=where.steps_done, disable=not self.bar_on,
                         file=sys.stderr, dynamic_ncols=True, unit="step")
+
+    def _stopped_line(self, name: str, at: int) -> str:
+        c = self.config
+        if name == "loop":
+            return (f"loop settled at iteration {at} of {c.loop.outer_iterations}: every "
+                    f"skill's KL within {CONSTRAINT_TOLERANCE:g} x epsilon and its ratios moved "
+                    f"under 5% for {c.loop.settle_iterations} iterations in a row "
+                    "(loop.settle_iterations)")
+        return (f"behaviour cloning stopped at step {at} of {c.extraction.steps}: the weighted "
+                f"loss on held-out episodes did not fall for {c.extraction.patience} checks in a "
+                "row (extraction.patience)")
 
     def _kl(self, sep: str) -> str:
         last = self.trainer.metrics[-1]
@@ -322,8 +334,13 @@ class _Display:
                                          refresh=False)
 
     def boundary(self) -> None:
-        """What the last phase end or outer iteration finished, in one line."""
+        """What the last phase end or outer iteration finished, in one line; a phase that
+        stopped early says so."""
         where = self.trainer.progress()
+        for name, at in where.stopped.items():
+            if name not in self.stopped:
+                self.stopped.add(name)
+                self.log(self._stopped_line(name, at), echo=not self.bar_on)
         phase, iteration = self.phase, self.iteration
         self.phase, self.iteration = where.phase, where.iteration
         elapsed = (f"step {where.steps_done}/{self.total}, "

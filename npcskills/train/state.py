@@ -36,7 +36,8 @@ class Networks:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-OPTIONAL: dict[str, Any] = {"mu_scale": None, "policy_snapshots": {}, "feasible_log_eta": None}
+OPTIONAL: dict[str, Any] = {"mu_scale": None, "policy_snapshots": {}, "feasible_log_eta": None,
+                            "ratio_change": [], "settled": 0, "held_out": [], "stopped": {}}
 """Fields that checkpoints from before they existed lack, and what they then start as
 (``mu_scale`` None: ones, as a new run's)."""
 
@@ -65,6 +66,13 @@ class TrainerState:
     policy_snapshots: dict[int, dict[str, Tensor]] = field(default_factory=dict)
     # each skill's ratios at its last loop iterate within budget (multipliers.settle)
     feasible_log_eta: Tensor | None = None  # [Z, R]
+    # when training stops (docs/training.md, "When training stops"): each skill's total
+    # variation between its last two ratios, loop iterations settled in a row, the
+    # policies' held-out losses per check ([checks][Z]), and where a phase stopped early
+    ratio_change: list[float] = field(default_factory=list)  # [Z]
+    settled: int = 0
+    held_out: list[list[float]] = field(default_factory=list)
+    stopped: dict[str, int] = field(default_factory=dict)  # phase -> its step (loop: iteration)
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, the networks and optimisers as their state_dicts, the generator as

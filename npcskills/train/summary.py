@@ -83,8 +83,27 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
         "npcskills_version": npcskills.__version__,
         "run_id": run_id,
     }
+    stopping = _stopping(config, out)
+    if stopping is not None:
+        summary["stopping"] = stopping
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
+
+
+def _stopping(config: TrainConfig, out: Outcome) -> dict[str, Any] | None:
+    """Where the loop and behaviour cloning stopped, and by which rule (docs/training.md,
+    "When training stops"); None when neither rule is on (runs from before them)."""
+    loop, extraction = config.loop, config.extraction
+    if not loop.settle_iterations and not extraction.patience:
+        return None
+    return {
+        "loop": {"settle_iterations": loop.settle_iterations,
+                 "stopped_at_iteration": out.stopped.get("loop"),
+                 "of": loop.outer_iterations} if out.algorithm.doi_loop else None,
+        "policy": {"patience": extraction.patience, "check_every": extraction.check_every,
+                   "stopped_at_step": out.stopped.get("policy"), "of": extraction.steps,
+                   "held_out_loss": out.held_out[-1] if out.held_out else None},
+    }
 
 
 def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, Any]:

@@ -68,6 +68,7 @@ class Progress:
     step: int
     steps_done: int
     total_steps: int
+    stopped: dict[str, int]  # phase -> the iteration (loop) or step (policy) it stopped at
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,8 @@ class Outcome:
     action_width: int
     policy_snapshots: dict[int, dict[str, Tensor]]
     rows_left_out: float | None  # share of the rows behaviour cloning left out, or None
+    stopped: dict[str, int]  # phase -> the iteration (loop) or step (policy) it stopped at
+    held_out: list[list[float]]  # the policies' held-out losses per check, [checks][Z]
 
 
 class SkillTrainer:
@@ -175,7 +178,8 @@ class SkillTrainer:
                 done += phase.done(state)
                 break
             done += phase.total()
-        return Progress(state.phase, state.iteration, state.step, done, self.total_steps())
+        return Progress(state.phase, state.iteration, state.step, done, self.total_steps(),
+                        dict(state.stopped))
 
     def total_steps(self) -> int:
         return sum(self.phases[name].total() for name in self.algorithm.phases)
@@ -218,6 +222,7 @@ class SkillTrainer:
             policies=state.networks.policies, policy_width=d.policy.width,
             action_width=d.unit_actions.width, policy_snapshots=state.policy_snapshots,
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
+            stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
         )
 
     # -- saving --------------------------------------------------------------------------------
