@@ -14,7 +14,7 @@ import yaml
 
 from npcskills.data.dataset import OfflineDataset
 from npcskills.errors import UserError
-from npcskills.train.rows import Rows, affine
+from npcskills.train.rows import Rows, scaled
 
 ARRAYS = ("observations", "actions", "next_observations", "terminals", "timeouts", "episode_ids")
 
@@ -86,7 +86,7 @@ def test_rows_read_like_the_whole_array_with_the_absorbing_state() -> None:
     mean, std = x.mean(axis=0), x.std(axis=0)
     terminals = np.zeros(37, bool)
     terminals[[5, 36]] = True
-    rows = Rows(x, affine(mean, std)).select(np.array([3, 1])).with_absorbing(terminals)
+    rows = Rows(x, mean, std).select(np.array([3, 1])).with_absorbing(terminals)
     whole = torch.from_numpy(((x - mean) / std).astype(np.float32)[:, [3, 1]])
     expected = torch.cat([torch.cat([whole, torch.zeros(37, 1)], 1), torch.tensor([[0, 0, 1.0]])])
     expected[:37][torch.from_numpy(terminals)] = torch.tensor([0, 0, 1.0])
@@ -94,6 +94,9 @@ def test_rows_read_like_the_whole_array_with_the_absorbing_state() -> None:
     assert torch.equal(torch.cat(list(rows.chunks(5))), expected)
     idx = torch.tensor([[37, 0, 5], [36, 12, 37]])
     assert torch.equal(rows.gather(idx), expected[idx])
+    # in memory, normalised once: the same numbers bit for bit
+    once = scaled(x, mean, std).select(np.array([3, 1])).with_absorbing(terminals)
+    assert once.shift is None and torch.equal(torch.cat(list(once.chunks(5))), expected)
 
 
 SMALL: dict[str, Any] = {

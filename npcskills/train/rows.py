@@ -5,12 +5,13 @@ full-dataset passes (ratios, KL estimates, rewards) in chunks. :class:`Rows` off
 those two, over a source array that may be a memory map (docs/data-formats.md): each read
 converts just the rows it returns (normalisation, a feature subset, the absorbing-state
 flag), so the trainer's memory scales with the networks and the chunk size, not with N.
-The same code reads an in-memory ``.npz`` dataset, so both forms give the same numbers.
+An in-memory ``.npz`` dataset is normalised once instead (:func:`scaled`), the same numbers
+bit for bit, so a gather is only an index.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -18,19 +19,19 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-Transform = Callable[[NDArray[np.float32]], NDArray[np.float32]]
-
 
 @dataclass(frozen=True)
 class Rows:
-    """Row ``i < N`` is ``transform(source[i])[columns]`` (plus a 0 flag column when
-    ``absorbing`` is set); with ``absorbing`` [W + 1], one more row, ``N``, is the absorbing
-    state, and rows flagged in ``redirect`` [N] read as that row instead (a terminal
-    transition's next state)."""
+    """Row ``i < N`` is ``((source[i] - shift) / scale)[columns]`` (plus a 0 flag column when
+    ``absorbing`` is set; no shift and scale: the source's values); with ``absorbing``
+    [W + 1], one more row, ``N``, is the absorbing state, and rows flagged in ``redirect`` [N]
+    read as that row instead (a terminal transition's next state). Only the columns asked
+    for are scaled, per read."""
 
     source: NDArray[np.float32]  # (N, D0), an ndarray or a read-only np.memmap
-    transform: Transform
-    columns: NDArray[np.int64] | None = None  # (W,) of transform's output, None: all
+    shift: NDArray[np.float32] | None = None  # (D0,)
+    scale: NDArray[np.float32] | None = None  # (D0,)
+    columns: NDArray[np.int64] | None = None  # (W,) of the source's columns, None: all
     absorbing: Tensor | None = None  # [W + 1]: features 0, flag 1
     redirect: NDArray[np.bool_] | None = None  # (N,) rows that read as the absorbing row
 
@@ -62,9 +63,14 @@ class Rows:
 
     def _read(self, rows: NDArray[np.int64] | slice) -> Tensor:
         """[rows, width] for source rows (all < N); a slice reads a memory map fastest."""
-        block = self.transform(self.source[rows])
+        block = self.source[rows]
+        shift, scale = self.shift, self.scale
         if self.columns is not None:
             block = block[:, self.columns]
+            if shift is not None and scale is not None:
+                shift, scale = shift[self.columns], scale[self.columns]
+        if shift is not None and scale is not None:
+            block = ((block - shift) / scale).astype(np.float32)
         out = torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32))
         if self.absorbing is None:
             return out
@@ -105,14 +111,13 @@ class Rows:
             yield self.absorbing[None]
 
 
-def affine(shift: NDArray[np.float32], scale: NDArray[np.float32]) -> Transform:
-    """x -> (x - shift) / scale in float32 (the normalisation and the action scaling)."""
-
-    def apply(x: NDArray[np.float32]) -> NDArray[np.float32]:
-        out: NDArray[np.float32] = ((x - shift) / scale).astype(np.float32)
-        return out
-
-    return apply
+def scaled(source: NDArray[np.float32], shift: NDArray[np.float32],
+           scale: NDArray[np.float32]) -> Rows:
+    """``(source - shift) / scale`` in float32 as Rows (the normalisation, the action
+    scaling): computed once for an array in memory, per read for a memory map."""
+    if isinstance(source, np.memmap):
+        return Rows(source, shift, scale)
+    return Rows(((np.asarray(source) - shift) / scale).astype(np.float32))
 
 
 def in_chunks(x: Tensor | Rows, size: int) -> Iterator[Tensor]:

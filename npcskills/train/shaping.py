@@ -23,7 +23,7 @@ from torch import Tensor
 
 from npcskills.stacking import episode_steps, frame_rows
 from npcskills.train.data import PreparedData
-from npcskills.train.rows import Rows, affine, in_chunks
+from npcskills.train.rows import Rows, in_chunks, scaled
 
 HOLDOUT_SHARE = 0.1
 """Share of the offline episodes the skill discriminator never trains on; ``skill_accuracy``
@@ -35,26 +35,22 @@ class PolicyInputs:
     """What the policies read: ``policy_features`` of the last ``history`` frames, gathered
     per minibatch by index (:meth:`of`), never stacked for the whole data."""
 
-    obs: Rows  # [N, D]
-    columns: Tensor  # [P]
+    frames: Rows  # [N, P] the policy features of every row, normalised
     history: int  # k frames per input
     frame_steps: NDArray[np.int64]  # (N,) step within the episode
     pad: Tensor  # [P]: a frame before the episode's start, normalised
-    reads_all: bool  # the policy reads every column, in order
 
     @property
     def width(self) -> int:
-        return self.history * len(self.columns)
+        return self.history * self.frames.width
 
     def of(self, rows: Tensor) -> Tensor:
         """The normalised policy inputs of offline ``rows`` (any shape S): [*S, k * P], each
         row's last k frames of the policy features, oldest first (npcskills.stacking)."""
-        if self.history == 1:  # one frame: a plain gather (measured 6% of a BC step
-            # at walker size for the general path below; benchmarks/policy_inputs.py)
-            frame = self.obs.gather(rows)  # [*S, D]
-            return frame if self.reads_all else frame[..., self.columns]
+        if self.history == 1:
+            return self.frames.gather(rows)  # [*S, P]
         source = torch.from_numpy(frame_rows(rows.numpy(), self.frame_steps, self.history))
-        frames = self.obs.gather(source.clamp_min(0))[..., self.columns]  # [*S, k, P]
+        frames = self.frames.gather(source.clamp_min(0))  # [*S, k, P]
         frames = torch.where((source >= 0)[..., None], frames, self.pad)
         return frames.reshape(*rows.shape, self.width)
 
@@ -92,8 +88,8 @@ def shape(data: PreparedData, seed: int) -> TrainingData:
     low, high = np.array(meta.action_low), np.array(meta.action_high)
     center = ((high + low) / 2).astype(np.float32)
     half = ((high - low) / 2).astype(np.float32)
-    obs = Rows(ds.observations, data.normalise)  # [N, D]
-    next_obs = Rows(ds.next_observations, data.normalise)
+    obs = scaled(ds.observations, data.obs_mean, data.obs_std)  # [N, D]
+    next_obs = scaled(ds.next_observations, data.obs_mean, data.obs_std)
     fit, held = holdout_split(ds.episode_ids, HOLDOUT_SHARE, seed)
     steps = episode_steps(ds.episode_ids)
     value = _absorbing(obs, next_obs, ds, data)
@@ -101,7 +97,7 @@ def shape(data: PreparedData, seed: int) -> TrainingData:
         n=len(obs),
         obs=obs,
         next_obs=next_obs,
-        unit_actions=Rows(ds.actions, affine(center, half)),
+        unit_actions=scaled(ds.actions, center, half),
         skill_in=obs.select(data.diversity_columns),
         initial_index=torch.from_numpy(ds.episode_starts),
         fit_rows=fit,
@@ -116,15 +112,14 @@ def shape(data: PreparedData, seed: int) -> TrainingData:
 
 def _policy_inputs(obs: Rows, data: PreparedData, steps: NDArray[np.int64]) -> PolicyInputs:
     zero = data.normalise(np.zeros((1, len(data.obs_mean)), dtype=np.float32))[0]
+    every = bool(np.array_equal(data.policy_columns, np.arange(obs.width)))
     return PolicyInputs(
-        obs=obs,
-        columns=torch.from_numpy(data.policy_columns),
+        frames=obs if every else obs.select(data.policy_columns),
         history=data.history,
         frame_steps=steps,
         # a frame before the episode's start is zeros in the character's units (ML-Agents'
         # StackingSensor), so normalised it is -mean / std, as the exported graph sees it
         pad=torch.from_numpy(zero[data.policy_columns]),
-        reads_all=bool(np.array_equal(data.policy_columns, np.arange(obs.width))),
     )
 
 
