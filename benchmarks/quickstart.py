@@ -1,0 +1,127 @@
+"""The quickstart as a new user meets it: `npcskills train demos/runner.yaml` from a clean
+cache (collection included), phase by phase, against the first release's trainer (b2215ab)
+run in the same call on the same machine.
+
+Each side runs in its own subprocess from its own checkout (this tree; a git worktree of
+``--baseline`` made under ``--work``, run with it first on ``PYTHONPATH``) with an empty
+``XDG_CACHE_HOME``, so each collects its data as a first run does. Measured per run: wall
+time, the child's user and system CPU seconds (``resource.getrusage`` of the children), and
+the time to each phase's end from train.log (both releases log "<phase> done; step a/b, t s"
+and "loop iteration i/K"). With ``--repeats R`` the two alternate R times and the medians
+are reported. Prints JSON (also written to ``--out``):
+
+    python benchmarks/quickstart.py [--repeats 1] [--baseline b2215ab] [--work /tmp/qs]
+
+The goal (issue 26): the runner demo <= 60 s wall on 2 cores, and its system time within
+1.2x the first release's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+PHASE_LINE = re.compile(r"(\w+) done; step \d+/\d+, (\d+) s")
+ITERATION_LINE = re.compile(r"loop iteration (\d+)/(\d+):.*; step \d+/\d+, (\d+) s")
+GOALS = {"wall_seconds": 60.0, "system_vs_baseline": 1.2}
+
+
+def checkout(commit: str, work: Path) -> Path:
+    """A worktree of ``commit`` under ``work`` (made once; reused)."""
+    tree = work / f"tree-{commit}"
+    if not tree.exists():
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree),
+                        commit], check=True, capture_output=True)
+    return tree
+
+
+def run_once(tree: Path, work: Path, label: str) -> dict[str, Any]:
+    """`npcskills train demos/runner.yaml` of ``tree`` from an empty cache."""
+    cache = Path(tempfile.mkdtemp(prefix=f"cache-{label}-", dir=work))
+    out = work / f"run-{label}-{time.time_ns()}"
+    env = {**os.environ, "XDG_CACHE_HOME": str(cache), "PYTHONPATH": str(tree),
+           "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "npcskills.cli", "train", "demos/runner.yaml",
+                           "--out", str(out), "--quiet"], cwd=tree, env=env,
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise SystemExit(f"{label}: train failed ({done.returncode}): {done.stderr[-2000:]}")
+    figures = {
+        "wall_seconds": round(wall, 2),
+        "user_seconds": round(after.ru_utime - before.ru_utime, 2),
+        "system_seconds": round(after.ru_stime - before.ru_stime, 2),
+        **phases((out / "train.log").read_text()),
+    }
+    shutil.rmtree(cache, ignore_errors=True)
+    return figures
+
+
+def phases(log: str) -> dict[str, Any]:
+    """Seconds from training's start to each phase's end, and the loop's iterations run."""
+    ends = {m.group(1): int(m.group(2)) for m in PHASE_LINE.finditer(log)}
+    iterations = [int(m.group(1)) for m in ITERATION_LINE.finditer(log)]
+    total = re.search(r"completed in ([\d.]+) s", log)
+    return {"phase_end_seconds": ends, "loop_iterations": max(iterations, default=0),
+            "train_seconds": float(total.group(1)) if total else None}
+
+
+def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    keys = ("wall_seconds", "user_seconds", "system_seconds", "train_seconds")
+    out: dict[str, Any] = {k: statistics.median(r[k] for r in runs if r[k] is not None)
+                           for k in keys}
+    out["runs"] = runs
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--baseline", default="b2215ab", help="the first release's commit")
+    parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "quickstart")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    old_tree = checkout(args.baseline, args.work)
+    runs: dict[str, list[dict[str, Any]]] = {"now": [], "first_release": []}
+    for i in range(args.repeats):  # alternating, so a change of machine load hits both
+        order = [("now", REPO), ("first_release", old_tree)]
+        for label, tree in order if i % 2 == 0 else order[::-1]:
+            runs[label].append(run_once(tree, args.work, label))
+            print(f"{label}: {runs[label][-1]}", file=sys.stderr, flush=True)
+    now, old = median_of(runs["now"]), median_of(runs["first_release"])
+    result = {
+        "now": now, "first_release": old, "baseline_commit": args.baseline,
+        "cpu_count": os.cpu_count(),
+        "ratio_wall": round(now["wall_seconds"] / old["wall_seconds"], 3),
+        "ratio_cpu": round((now["user_seconds"] + now["system_seconds"])
+                           / (old["user_seconds"] + old["system_seconds"]), 3),
+        "ratio_system": round(now["system_seconds"] / max(old["system_seconds"], 1e-9), 3),
+        "goals": GOALS,
+    }
+    result["meets"] = {"wall_seconds": now["wall_seconds"] <= GOALS["wall_seconds"],
+                       "system_vs_baseline": result["ratio_system"]
+                       <= GOALS["system_vs_baseline"]}
+    text = json.dumps(result, indent=2)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
