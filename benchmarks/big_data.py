@@ -131,6 +131,7 @@ def measure(config_path: str) -> dict[str, Any]:
     """In the subprocess: train, sampling RssAnon; step and pass timings."""
     import torch
 
+    from npcskills.train import doi_loop, phase0
     from npcskills.train import trainer as trainer_module
     from npcskills.train.lifecycle import train
 
@@ -150,26 +151,28 @@ def measure(config_path: str) -> dict[str, Any]:
     stamps: list[tuple[str, int, float]] = []
     passes: list[tuple[str, int, float]] = []
     cls = trainer_module.SkillTrainer
-    report, all_ratios, reward = cls._report, cls._all_log_ratios, cls.phase1_reward
+    count = cls._count
+    all_ratios, reward = phase0.all_log_ratios, doi_loop.phase1_reward
 
-    def timed_report(self: Any, loss: float, on_step: Any) -> None:
-        report(self, loss, on_step)
-        stamps.append((self.phase, self.iteration, time.perf_counter()))
+    def timed_count(self: Any, loss: float, on_step: Any) -> None:
+        count(self, loss, on_step)
+        stamps.append((self.state.phase, self.state.iteration, time.perf_counter()))
 
-    def timed_ratios(self: Any, module: Any, r: Any) -> Any:
+    def timed_ratios(ctx: Any, module: Any, r: Any) -> Any:
         t = time.perf_counter()
-        out = all_ratios(self, module, r)
-        passes.append(("ratios", out.shape[0] * self.rows, time.perf_counter() - t))
+        out = all_ratios(ctx, module, r)
+        passes.append(("ratios", out.shape[0] * ctx.data.rows, time.perf_counter() - t))
         return out
 
-    def timed_reward(self: Any) -> Any:
+    def timed_reward(ctx: Any, state: Any) -> Any:
         t = time.perf_counter()
-        out = reward(self)
-        passes.append(("phase1_reward", self.n, time.perf_counter() - t))
+        out = reward(ctx, state)
+        passes.append(("phase1_reward", ctx.data.n, time.perf_counter() - t))
         return out
 
-    cls._report, cls._all_log_ratios, cls.phase1_reward = (  # type: ignore[method-assign]
-        timed_report, timed_ratios, timed_reward)
+    cls._count = timed_count  # type: ignore[method-assign]
+    phase0.all_log_ratios = doi_loop.all_log_ratios = timed_ratios  # type: ignore[assignment]
+    doi_loop.phase1_reward = timed_reward  # type: ignore[assignment]
     started = time.perf_counter()
     out_dir = Path(config_path).parent / f"run-{Path(config_path).stem}"
     result = train(Path(config_path), out=out_dir, quiet=True)
