@@ -36,9 +36,11 @@ from npcskills.errors import UserError
 from npcskills.fileio import finite_for_json
 from npcskills.train.data import PreparedData, prepare
 from npcskills.train.shaping import holdout_split
-from npcskills.train.summary import COVERAGE_ACCURACY  # the threshold training warns at
+from npcskills.train.summary import COVERAGE_ACCURACY, expert_singling
 from npcskills.train.trainer import SkillTrainer
 
+NEAR_CHANCE = 0.6
+"""A held-out expert-vs-offline accuracy under this is near chance (0.5)."""
 HOLDOUT_SHARE = 0.2
 """Share of the episodes (of the rows, for a single episode) the fit never sees."""
 LEVELS = ("error", "warning", "note", "ok")
@@ -260,6 +262,7 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
         f"{config.ratios.discriminator_steps} discriminator and "
         f"{config.ratios.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
     )
+    _singles_out(accuracy, data, trainer, fit_o, report)
     report.add(
         "ok" if math.isfinite(kl) else "warning",
         "kl",
@@ -267,6 +270,25 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
         f"score, a reference for choosing epsilon ({config.epsilon:g} here), not a bound above "
         "which epsilon is slack (docs/method.md, \"Choosing epsilon\")",
     )
+
+
+def _singles_out(accuracy: float, data: PreparedData, trainer: SkillTrainer,
+                 fit_rows: np.ndarray, report: Report) -> None:
+    """Whether the expert features can single out the expert: the held-out accuracy against
+    chance, and the lift of the ratios on the episodes that look most like the traces
+    (npcskills/train/singling.py)."""
+    report.figures["expert_vs_offline_near_chance"] = accuracy < NEAR_CHANCE
+    if accuracy < NEAR_CHANCE:
+        report.add("warning", "fit", f"expert vs offline accuracy {accuracy:.3f} is near chance "
+                   f"(0.5; under {NEAR_CHANCE}): the expert features barely tell the expert's "
+                   "states from the offline data's. Try richer features.expert (more of what "
+                   "the traces carry) or more expert episodes in the offline data")
+    found = expert_singling(data, trainer.expert_log_ratios().numpy(), fit_rows)
+    report.figures["singling"] = None if found is None else dataclasses.asdict(found)
+    if found is not None:
+        report.add("warning" if found.warns else "ok", "singling", found.line() if found.warns
+                   else f"the expert ratios give the {found.episodes} offline episodes nearest "
+                   f"the traces {found.lift:.2f}x their share of the rows")
 
 
 def show(report: Report, as_json: bool) -> int:

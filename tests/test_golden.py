@@ -25,6 +25,10 @@ that to about 1e-5 relative here; 1e-3 still catches any change of the computati
 
 TINY = [c for c in CASES if not c.slow]
 
+ADDED_SINCE_RECORDING = ("singling",)
+"""summary.json keys added after the golden files were recorded: new diagnostics beside the
+recorded figures (each figure recorded is still compared)."""
+
 
 def expected(case: Case) -> dict[str, Any]:
     out: dict[str, Any] = json.loads((HERE / case.name / "expected.json").read_text())
@@ -56,6 +60,8 @@ def differences(a: Any, b: Any, where: str = "") -> list[str]:
 def check(case: Case, run_dir: Path) -> None:
     want = expected(case)
     got, arrays = outcome(run_dir)
+    for key in ADDED_SINCE_RECORDING:
+        got["summary"].pop(key, None)
     if same_machine(want):
         changed = sorted(k for k in want["sha256"] if got["sha256"].get(k) != want["sha256"][k])
         assert not changed, f"{case.name}: arrays changed bit for bit: {changed}"

@@ -7,6 +7,7 @@ table ``npcskills train`` prints at the end.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
+from npcskills.train.singling import Singling, singling
 from npcskills.train.trainer import Outcome
 
 COVERAGE_ACCURACY = 0.99
@@ -69,6 +71,7 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
         },
         **_means(config, data, out),
         "coverage_warning": bool(accuracy >= COVERAGE_ACCURACY),
+        "singling": _singling(data, out.log_eta_expert[0, : out.n].numpy()),
         "terminal_diagnostics": _failure(data, out),
         "absorbing_rows": int(out.absorbing),
         # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
@@ -104,6 +107,26 @@ def _stopping(config: TrainConfig, out: Outcome) -> dict[str, Any] | None:
                    "stopped_at_step": out.stopped.get("policy"), "of": extraction.steps,
                    "held_out_loss": out.held_out[-1] if out.held_out else None},
     }
+
+
+def expert_singling(data: PreparedData, log_eta_expert: np.ndarray,
+                    rows: np.ndarray | None = None) -> Singling | None:
+    """How much the expert ratios [N] (of ``rows`` of the dataset, default all) favour the
+    episodes that look most like the traces, by every trace feature (train/singling.py)."""
+    ds, traces = data.dataset, data.traces
+    names = list(ds.metadata.observation_names)
+    features = tuple(f for f in traces.feature_names if f in names)
+    observations, episode_ids = ds.observations, ds.episode_ids
+    if rows is not None:
+        observations, episode_ids = observations[rows], episode_ids[rows]
+    return singling(observations, episode_ids, np.array([names.index(f) for f in features]),
+                    data.obs_mean, data.obs_std, traces.columns(list(features)),
+                    log_eta_expert, features)
+
+
+def _singling(data: PreparedData, log_eta_expert: np.ndarray) -> dict[str, Any] | None:
+    found = expert_singling(data, log_eta_expert)
+    return None if found is None else {**asdict(found), "warning": found.warns}
 
 
 def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, Any]:

@@ -200,6 +200,10 @@ class SkillTrainer:
     def offline_kl_to_expert(self) -> float:
         return self.read.offline_kl_to_expert(self.state)
 
+    def expert_log_ratios(self) -> Tensor:
+        """[N] log eta_E of the offline rows (the first expert member's)."""
+        return self.state.log_eta_expert[0, : self.data.n]
+
     def ratio_iterations(self) -> list[int] | None:
         if not self.algorithm.doi_loop:
             return None

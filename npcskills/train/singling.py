@@ -1,0 +1,87 @@
+"""Whether the expert features single out the expert: a label-free check of the ratios.
+
+The expert's ratios eta_E can only favour the offline episodes that look like the expert
+through what the expert features show. Where those features cannot tell the expert's gait
+from other players' (forward speed alone, with other gaits at that speed), the ratios spread
+over every such episode, and the skills clone a blend (docs/method.md, "Cloning a blend of
+gaits"). With no labels, this module finds the offline episodes that look most like the
+expert by *everything the traces carry* (which is more than the expert features, where a
+studio records the whole state): each episode's median distance from its states to the
+nearest trace state, in the offline data's standard deviations. The share of eta_E's weight
+those nearest episodes get, over their share of the rows, is the **lift**: about 1 means the
+ratios cannot tell them from the rest; a discriminator that singles out the expert gives them
+many times their share.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+NEAREST_SHARE = 0.1
+"""The share of the offline episodes (nearest to the traces first) whose weight is judged."""
+LIFT_WARNING = 2.0
+"""Below this lift the ratios barely favour the episodes that look like the expert."""
+MAX_TRACE_STATES, MAX_OFFLINE_ROWS = 20_000, 200_000
+"""Evenly spaced subsamples that the nearest-neighbour distances use (seconds, not minutes,
+at millions of rows)."""
+
+
+@dataclass(frozen=True)
+class Singling:
+    """How much the expert's ratios favour the episodes that look most like the traces."""
+
+    features: tuple[str, ...]  # the trace features the distances are in
+    episodes: int  # the nearest episodes judged
+    row_share: float  # their share of the offline rows
+    weight_share: float  # their share of eta_E's weight
+    lift: float  # weight_share / row_share
+
+    @property
+    def warns(self) -> bool:
+        return self.lift < LIFT_WARNING
+
+    def line(self) -> str:
+        return (f"the expert ratios give the {self.episodes} offline episodes that look most "
+                f"like the traces (by {len(self.features)} trace features) {self.weight_share:.1%}"
+                f" of their weight for {self.row_share:.1%} of the rows (lift {self.lift:.2f}, "
+                f"under {LIFT_WARNING:g}): the expert features cannot single out the expert's "
+                "episodes, so the skills clone other players' play as much as the expert's. "
+                "Try richer features.expert (more of what the traces carry: joint angles and "
+                "velocities, not only the speed) or more expert episodes in the offline data")
+
+
+def _even(n: int, most: int) -> NDArray[np.int64]:
+    return np.unique(np.linspace(0, n - 1, min(n, most)).astype(np.int64))
+
+
+def singling(
+    observations: NDArray[np.float32], episode_ids: NDArray[np.int64], columns: NDArray[np.int64],
+    mean: NDArray[np.float32], std: NDArray[np.float32], trace_states: NDArray[np.float32],
+    log_eta_expert: NDArray[np.float32], features: tuple[str, ...],
+) -> Singling | None:
+    """The lift of the :data:`NEAREST_SHARE` episodes nearest the traces; ``columns`` are the
+    dataset's columns of the trace states' ``features``, ``log_eta_expert`` [N] the expert
+    ratios of every row. None when there are too few episodes to judge (under 10)."""
+    ids = np.asarray(episode_ids)
+    episodes, inverse = np.unique(ids, return_inverse=True)
+    if len(episodes) < 10:
+        return None
+    scale = np.where(std[columns] > 0, std[columns], 1.0)
+    traces = (trace_states[_even(len(trace_states), MAX_TRACE_STATES)] - mean[columns]) / scale
+    rows = _even(len(ids), MAX_OFFLINE_ROWS)
+    offline = (np.asarray(observations[rows])[:, columns] - mean[columns]) / scale
+    distance, _ = cKDTree(traces).query(offline, k=1)
+    per_episode = np.full(len(episodes), np.inf)
+    for e in np.unique(inverse[rows]):
+        per_episode[e] = float(np.median(distance[inverse[rows] == e]))
+    count = max(1, int(round(NEAREST_SHARE * len(episodes))))
+    nearest = np.argsort(per_episode, kind="stable")[:count]
+    in_nearest = np.isin(inverse, nearest)  # (N,)
+    eta = np.exp(np.asarray(log_eta_expert, dtype=np.float64) - np.max(log_eta_expert))
+    row_share = float(in_nearest.mean())
+    weight_share = float(eta[in_nearest].sum() / eta.sum())
+    return Singling(features, count, row_share, weight_share, weight_share / row_share)
