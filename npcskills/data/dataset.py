@@ -1,5 +1,6 @@
-"""The offline dataset D_O: transitions from any behaviour, D4RL-style ``.npz`` or a folder of
-``.npy`` arrays that is memory-mapped (:mod:`npcskills.data.npyfolder`).
+"""The offline dataset D_O: transitions from any behaviour, D4RL-style ``.npz``, a folder of
+``.npy`` arrays that is memory-mapped (:mod:`npcskills.data.npyfolder`) or a Minari dataset
+(:mod:`npcskills.data.minarifolder`).
 
 Keys (N transitions, D observation features, A actions):
 
@@ -28,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from npcskills.data import checks
+from npcskills.data.minarifolder import minari_data_dir, read_minari
 from npcskills.data.npyfolder import is_npy_folder, read_npy_folder, write_npy_folder
 from npcskills.data.npz import read_npz, write_npz
 from npcskills.errors import UserError
@@ -241,9 +243,12 @@ class OfflineDataset:
 
     @classmethod
     def load(cls, path: str | Path) -> OfflineDataset:
-        """An ``.npz`` file (read into memory) or a folder of ``.npy`` arrays (memory-mapped:
-        the checks scan it block by block and the arrays stay on disk)."""
-        if Path(path).is_dir():
+        """An ``.npz`` file (read into memory), a folder of ``.npy`` arrays (memory-mapped:
+        the checks scan it block by block and the arrays stay on disk) or a Minari dataset's
+        folder (read into memory; told apart from the ``.npy`` folder by its metadata)."""
+        if Path(path).is_dir() and minari_data_dir(path) is not None:
+            arrays, metadata = read_minari(path)
+        elif Path(path).is_dir():
             arrays, metadata = read_npy_folder(path)
         else:
             arrays, metadata = read_npz(path)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from npcskills.data.minarifolder import minari_data_dir, minari_sha256
 from npcskills.errors import UserError
 from npcskills.fileio import atomic_write_text, file_sha256
 
@@ -136,6 +137,8 @@ def folder_sha256(path: str | Path) -> str:
 
 
 def dataset_sha256(path: str | Path) -> str:
-    """The content hash of a dataset in either form."""
+    """The content hash of a dataset in any of its forms."""
     path = Path(path)
+    if path.is_dir() and minari_data_dir(path) is not None:
+        return minari_sha256(path)
     return folder_sha256(path) if path.is_dir() else file_sha256(path)

@@ -566,15 +566,17 @@ def check_data_paths(config: TrainConfig) -> None:
 def check_dataset_folder(path: Path) -> None:
     """A folder given as the dataset must be the memory-mapped form (docs/data-formats.md):
     one line if it holds no ``metadata.json``; its arrays are checked when it is read."""
+    from npcskills.data.minarifolder import minari_data_dir
     from npcskills.data.npyfolder import METADATA
 
     problem = path_problem(path)
     if problem is not None:
         raise UserError(f"'data.dataset' {problem}")
-    if not (path / METADATA).is_file():
+    if not (path / METADATA).is_file() and minari_data_dir(path) is None:
         raise UserError(
             f"{path}: is a folder without {METADATA}; 'data.dataset' must be a .npz file or a "
-            "dataset folder (.npy arrays and metadata.json, written by npcskills collect)"
+            "dataset folder (.npy arrays and metadata.json, written by npcskills collect, or a "
+            "Minari dataset: its folder or its data/ folder)"
         )
 
 
