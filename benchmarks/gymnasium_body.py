@@ -41,34 +41,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import statistics
-import sys
 import time
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import gymdrive  # the driver shared with bodies.py (it sets the thread counts)
+import gymnasium as gym
+import numpy as np
+import yaml
+from gymdrive import Episode, action_names, play, skill_identifiability
+from npcskills.exporters.onnx import export
+from numpy.typing import NDArray
 
-import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-from npcskills.exporters.onnx import export  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
-
-from npcskills.data.dataset import OfflineDataset  # noqa: E402
-from npcskills.data.traces import ExpertTraces  # noqa: E402
-from npcskills.errors import UserError  # noqa: E402
-from npcskills.evaluate.metrics import identifiability  # noqa: E402
-from npcskills.fileio import atomic_write_text  # noqa: E402
-from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
-from npcskills.train.config import parse_overrides  # noqa: E402
-from npcskills.train.run import train  # noqa: E402
+from npcskills.data.dataset import OfflineDataset
+from npcskills.data.traces import ExpertTraces
+from npcskills.errors import UserError
+from npcskills.fileio import atomic_write_text
+from npcskills.train.config import parse_overrides
+from npcskills.train.run import train
 
 ENV_ID = "HalfCheetah-v5"
 OBS_NAMES: tuple[str, ...] = (
@@ -134,64 +127,18 @@ class Gait:
                 "bias": [round(x, 4) for x in self.bias]}
 
 
-@dataclass
-class Episode:
-    """One episode: ``states`` (T+1, D) from the reset on, ``actions`` (T, A), speeds (T,)."""
-
-    states: NDArray[np.float64]
-    actions: NDArray[np.float64]
-    x_velocity: NDArray[np.float64]
-
-    @property
-    def speed(self) -> float:
-        return float(self.x_velocity.mean())
-
-    @property
-    def flipped(self) -> bool:
-        return bool(np.any(np.abs(self.states[:, PITCH]) > FLIP_ANGLE))
-
-
-def _mujoco_warning(message: str) -> None:
-    """MuJoCo's warnings, except its note that Gymnasium's half_cheetah.xml uses the
-    deprecated ``settotalmass`` (not ours to fix; by default MuJoCo prints it and appends it
-    to ``MUJOCO_LOG.TXT`` in the working directory on every model compile)."""
-    if "settotalmass" not in message:
-        warnings.warn(f"MuJoCo: {message}", stacklevel=2)
+def flipped(episode: Episode) -> bool:
+    """The torso pitched past :data:`FLIP_ANGLE` at any time of the episode."""
+    return bool(np.any(np.abs(episode.states[:, PITCH]) > FLIP_ANGLE))
 
 
 def make_env(steps: int) -> gym.Env[Any, Any]:
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(_mujoco_warning)
-    try:
-        env = gym.make(ENV_ID, max_episode_steps=steps)
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    env = gymdrive.make_env(ENV_ID, steps)
     structure = env.unwrapped.observation_structure  # type: ignore[attr-defined]
     if structure != {"skipped_qpos": 1, "qpos": 8, "qvel": 9}:
         raise RuntimeError(f"{ENV_ID}'s observation is laid out as {structure}, not as the "
                            f"documented qpos[1:] + qvel that OBS_NAMES names")
     return env
-
-
-def action_names(env: gym.Env[Any, Any]) -> tuple[str, ...]:
-    model = env.unwrapped.model  # type: ignore[attr-defined]
-    return tuple(model.actuator(i).name for i in range(model.nu))
-
-
-def play(env: gym.Env[Any, Any], seed: int, steps: int,
-         choose: Callable[[int, NDArray[np.float64]], NDArray[Any]]) -> Episode:
-    """One episode from ``env.reset(seed=seed)``; ``choose(t, obs)`` gives each action."""
-    obs, _ = env.reset(seed=seed)
-    states, actions, vx = [np.asarray(obs, np.float64)], [], []
-    for t in range(steps):
-        a = np.asarray(choose(t, states[-1]), np.float64)
-        obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
-        states.append(np.asarray(obs, np.float64))
-        actions.append(a)
-        vx.append(float(info["x_velocity"]))
-        if terminated or truncated:
-            break
-    return Episode(np.array(states), np.array(actions), np.array(vx))
 
 
 def rollout(env: gym.Env[Any, Any], seed: int, steps: int, gait: Gait | None = None,
@@ -233,7 +180,7 @@ def search_expert(env: gym.Env[Any, Any], candidates: int,
         gait = Gait.draw(rng, joints)
         draws.append(gait)
         episodes = trial(env, gait, steps)
-        if not any(e.flipped for e in episodes):
+        if not any(flipped(e) for e in episodes):
             scored.append((min(e.speed for e in episodes), len(scored), gait))
     if not scored:
         raise RuntimeError(f"every one of {candidates} gaits flipped; draw more")
@@ -269,7 +216,7 @@ def style_variants(env: gym.Env[Any, Any], expert: Gait, count: int,
 
     def measure(gait: Gait) -> tuple[float, bool, NDArray[np.float64]]:
         episodes = trial(env, gait, steps, (0.0, STYLE_CHECK_NOISE))
-        return (min(e.speed for e in episodes), any(e.flipped for e in episodes),
+        return (min(e.speed for e in episodes), any(flipped(e) for e in episodes),
                 np.mean([e.states[:, posture].mean(axis=0)  # the noiseless ones
                          for e in episodes[::2]], axis=0))
 
@@ -279,8 +226,8 @@ def style_variants(env: gym.Env[Any, Any], expert: Gait, count: int,
         shift = rng.uniform(-STYLE_SHIFT, STYLE_SHIFT, len(expert.bias))
         gait = Gait(expert.freq, expert.amp, expert.phase,
                     tuple(np.clip(np.asarray(expert.bias) + shift, -1.0, 1.0)))
-        speed, flipped, where = measure(gait)
-        if not flipped and speed >= STYLE_PACE * pace:
+        speed, flips, where = measure(gait)
+        if not flips and speed >= STYLE_PACE * pace:
             kept.append((gait, where))
     if len(kept) < count:
         raise RuntimeError(f"only {len(kept)} of {STYLE_DRAWS} posture shifts of the expert's "
@@ -378,32 +325,8 @@ def write_traces(path: Path, episodes: Sequence[Episode], dt: float) -> ExpertTr
 
 def drive(export_dir: Path, env: gym.Env[Any, Any], seeds: Sequence[int],
           steps: int) -> list[list[Episode]]:
-    """Every exported skill in ``env``, through onnxruntime and the assets' metadata alone:
-    the controller picks the features the asset names out of Gymnasium's observation (named
-    by :data:`OBS_NAMES`) and stacks its ``obs.history`` frames; the actions are put in the
-    env's actuator order by name. Returns, per skill, one episode per seed."""
-    env_actions = action_names(env)
-    return [_drive_skill(policy, env, env_actions, seeds, steps)
-            for policy in SkillSet.load(export_dir).skills]
-
-
-def _drive_skill(policy: SkillPolicy, env: gym.Env[Any, Any], env_actions: Sequence[str],
-                 seeds: Sequence[int], steps: int) -> list[Episode]:
-    missing = sorted(set(env_actions) - set(policy.action_names))
-    if missing:
-        raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
-    order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
-    controller = policy.controller(1, OBS_NAMES)
-
-    def choose(_: int, obs: NDArray[np.float64]) -> NDArray[np.float32]:
-        action: NDArray[np.float32] = controller(obs.astype(np.float32))[order]
-        return action
-
-    episodes = []
-    for seed in seeds:
-        controller.reset()  # zero-filled history at each episode's start
-        episodes.append(play(env, seed, steps, choose))
-    return episodes
+    """Every exported skill in ``env`` (:func:`gymdrive.drive`, HalfCheetah's names)."""
+    return gymdrive.drive(export_dir, env, OBS_NAMES, seeds, steps)
 
 
 def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.Namespace,
@@ -438,13 +361,6 @@ def training_config(dataset: Path, traces: Path, algorithm: str, args: argparse.
         # (docs/method.md, "Policy extraction"; `--set policy_episode_weights=false` undoes it)
         "policy_episode_weights": True,
     }
-
-
-def normalised_means(episodes: Sequence[Sequence[Episode]], columns: list[int],
-                     mean: NDArray[np.floating], std: NDArray[np.floating]) -> list[NDArray[Any]]:
-    """Per skill (E, |Dv|): each episode's mean diversity features, in offline stds."""
-    return [np.array([(e.states[:, columns].mean(axis=0) - mean) / std for e in skill])
-            for skill in episodes]
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -488,10 +404,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                    "gait": expert.to_json(),
                    "forward_speed": round(expert_speed, 3),
                    "forward_speed_per_episode": [round(e.speed, 3) for e in expert_eval],
-                   "flips": sum(e.flipped for e in expert_eval)},
+                   "flips": sum(flipped(e) for e in expert_eval)},
         "styles": [g.to_json() for g in styles],
         "random_play": {"forward_speed": round(statistics.median(e.speed for e in random_eval), 3),
-                        "flips": sum(e.flipped for e in random_eval)},
+                        "flips": sum(flipped(e) for e in random_eval)},
         "files": {"dataset_transitions": data.size, "dataset_episodes": data.num_episodes,
                   "trace_episodes": n_traces,
                   "trace_states": sum(len(e.states) for e in expert_eps)},
@@ -521,14 +437,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         skills = drive(run_dir / "onnx", env, eval_seeds, steps)
         walls[f"drive_{algorithm}_s"] = time.perf_counter() - started
         speeds = [statistics.median(e.speed for e in skill) for skill in skills]
-        ident = identifiability(normalised_means(skills, div_cols, div_mean, div_std))
+        ident = skill_identifiability(skills, div_cols, div_mean, div_std)
         result["algorithms"][algorithm] = {
             "run_dir": str(run_dir),
             "constraints_met": trained.summary.get("constraints_met"),
             "skills": [{
                 "forward_speed": round(speed, 3),
                 "vs_expert": round(speed / expert_speed, 3) if expert_speed > 0 else None,
-                "flips": sum(e.flipped for e in skill),
+                "flips": sum(flipped(e) for e in skill),
                 "diversity_means": [round(float(x), 3)
                                     for x in np.mean([e.states[:, div_cols].mean(axis=0)
                                                       for e in skill], axis=0)],
@@ -599,9 +515,7 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    result = run(parse(argv))
-    json.dump(result, sys.stdout, indent=2)
-    print()
+    gymdrive.print_json(run(parse(argv)))
 
 
 if __name__ == "__main__":

@@ -7,21 +7,17 @@ policy; bad arguments are refused before any work.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from benchmark_import import benchmarks_importable
 
 from npcskills.data.dataset import OfflineDataset
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "benchmarks"))
-try:
+with benchmarks_importable():
     import gymnasium_blend as blend
-finally:
-    sys.path.pop(0)
 
 
 def test_each_share_is_cloned_from_a_blend_of_that_share(tmp_path: Path) -> None:

@@ -8,23 +8,19 @@ columns the metadata names, stacked as docs/asset-format.md says.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 import pytest
 import yaml
+from benchmark_import import benchmarks_importable
 
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "benchmarks"))
-try:
+with benchmarks_importable():
     import gymnasium_body as gb
-finally:
-    sys.path.pop(0)
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +104,7 @@ def test_style_variants_keep_the_experts_rhythm_and_pace_and_shift_its_posture()
     def slowest(gait: gb.Gait) -> tuple[float, np.ndarray]:
         runs = [gb.rollout(env, s, steps, gait, noise, np.random.default_rng(s))
                 for s in gb.SEARCH_RESETS for noise in (0.0, gb.STYLE_CHECK_NOISE)]  # by hand
-        assert not any(e.flipped for e in runs)
+        assert not any(gb.flipped(e) for e in runs)
         return min(e.speed for e in runs), runs[0].states[:, posture].mean(axis=0)
 
     pace, home = slowest(expert)

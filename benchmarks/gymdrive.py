@@ -1,0 +1,145 @@
+"""What the Gymnasium body benchmarks share: episodes played in a Gymnasium env, exported
+skills driven through :mod:`npcskills.runtime` alone, and their per-episode figures.
+
+Used by ``gymnasium_body.py`` (HalfCheetah, scripted gaits) and ``bodies.py`` (the suite of
+four bodies, experts from a library). Importing it pins the BLAS and OpenMP pools to one
+thread (each benchmark runs on one core of a shared machine).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import json  # noqa: E402
+import sys  # noqa: E402
+import warnings  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from npcskills.evaluate.metrics import identifiability  # noqa: E402
+from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
+
+
+@dataclass
+class Episode:
+    """One episode: ``states`` (T+1, D) from the reset on, ``actions`` (T, A), the forward
+    speeds ``info["x_velocity"]`` (T,), and whether it ended on a terminal state (a fall)."""
+
+    states: NDArray[np.float64]
+    actions: NDArray[np.float64]
+    x_velocity: NDArray[np.float64]
+    terminated: bool = False
+
+    @property
+    def speed(self) -> float:
+        return float(self.x_velocity.mean())
+
+
+Choose = Callable[[int, NDArray[np.float64]], NDArray[Any]]
+"""``choose(t, obs)``: the action at step ``t`` of an episode from the current observation."""
+
+
+def _mujoco_warning(message: str) -> None:
+    """MuJoCo's warnings, except its note that Gymnasium's half_cheetah.xml uses the
+    deprecated ``settotalmass`` (not ours to fix; by default MuJoCo prints it and appends it
+    to ``MUJOCO_LOG.TXT`` in the working directory on every model compile)."""
+    if "settotalmass" not in message:
+        warnings.warn(f"MuJoCo: {message}", stacklevel=2)
+
+
+def make_env(env_id: str, steps: int, **kwargs: Any) -> gym.Env[Any, Any]:
+    """``gym.make(env_id)`` with a time limit of ``steps`` control steps."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_mujoco_warning)
+    try:
+        return gym.make(env_id, max_episode_steps=steps, **kwargs)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def action_names(env: gym.Env[Any, Any]) -> tuple[str, ...]:
+    """The model's actuator names (a nameless actuator: its joint's name)."""
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    names = []
+    for i in range(model.nu):
+        name = model.actuator(i).name
+        if not name:
+            name = model.joint(int(model.actuator_trnid[i, 0])).name
+        names.append(name)
+    return tuple(names)
+
+
+def play(env: gym.Env[Any, Any], seed: int, steps: int, choose: Choose) -> Episode:
+    """One episode from ``env.reset(seed=seed)``, at most ``steps`` steps."""
+    obs, _ = env.reset(seed=seed)
+    states, actions, vx = [np.asarray(obs, np.float64)], [], []
+    terminated = truncated = False
+    for t in range(steps):
+        a = np.asarray(choose(t, states[-1]), np.float64)
+        obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
+        states.append(np.asarray(obs, np.float64))
+        actions.append(a)
+        vx.append(float(info["x_velocity"]))
+        if terminated or truncated:
+            break
+    return Episode(np.array(states), np.array(actions), np.array(vx), bool(terminated))
+
+
+def drive(export_dir: Path, env: gym.Env[Any, Any], obs_names: Sequence[str],
+          seeds: Sequence[int], steps: int) -> list[list[Episode]]:
+    """Every exported skill in ``env``, through onnxruntime and the assets' metadata alone:
+    the controller picks the features the asset names out of Gymnasium's observation (named
+    by ``obs_names``) and stacks its ``obs.history`` frames; the actions are put in the env's
+    actuator order by name. Returns, per skill, one episode per seed."""
+    env_actions = action_names(env)
+    return [drive_skill(policy, env, obs_names, env_actions, seeds, steps)
+            for policy in SkillSet.load(export_dir).skills]
+
+
+def drive_skill(policy: SkillPolicy, env: gym.Env[Any, Any], obs_names: Sequence[str],
+                env_actions: Sequence[str], seeds: Sequence[int], steps: int) -> list[Episode]:
+    missing = sorted(set(env_actions) - set(policy.action_names))
+    if missing:
+        raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
+    order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
+    controller = policy.controller(1, obs_names)
+
+    def choose(_: int, obs: NDArray[np.float64]) -> NDArray[np.float32]:
+        action: NDArray[np.float32] = controller(obs.astype(np.float32))[order]
+        return action
+
+    episodes = []
+    for seed in seeds:
+        controller.reset()  # zero-filled history at each episode's start
+        episodes.append(play(env, seed, steps, choose))
+    return episodes
+
+
+def normalised_means(episodes: Sequence[Sequence[Episode]], columns: list[int],
+                     mean: NDArray[np.floating], std: NDArray[np.floating]) -> list[NDArray[Any]]:
+    """Per skill (E, |Dv|): each episode's mean diversity features, in offline stds."""
+    return [np.array([(e.states[:, columns].mean(axis=0) - mean) / std for e in skill])
+            for skill in episodes]
+
+
+def skill_identifiability(episodes: Sequence[Sequence[Episode]], columns: list[int],
+                          mean: NDArray[np.floating], std: NDArray[np.floating]) -> float | None:
+    """:func:`npcskills.evaluate.metrics.identifiability` on each episode's mean diversity
+    features, in the offline data's standard deviations."""
+    return identifiability(normalised_means(episodes, columns, mean, std))
+
+
+def print_json(result: dict[str, Any]) -> None:
+    """A benchmark's result on stdout (it is also in its ``OUT/result.json``)."""
+    json.dump(result, sys.stdout, indent=2)
+    print()
