@@ -53,7 +53,7 @@ from gymdrive import Episode, skill_identifiability
 from npcskills.exporters.onnx import ParityError, export
 
 from npcskills.data.dataset import OfflineDataset
-from npcskills.errors import UserError
+from npcskills.errors import Diverged, UserError
 from npcskills.evaluate.metrics import pairwise_distances, successor_features
 from npcskills.fileio import atomic_write_text
 from npcskills.train.config import parse_overrides
@@ -144,8 +144,12 @@ class BodyRun:
             sort_keys=False))
         walls: dict[str, float] = {}
         started = time.perf_counter()
-        trained = train(config, (*(QUICK_SET if self.args.quick else ()), *self.args.set),
-                        out=where / "run", quiet=True)
+        try:  # a run that diverges is a figure of the suite, not the end of it
+            trained = train(config, (*(QUICK_SET if self.args.quick else ()), *self.args.set),
+                            out=where / "run", quiet=True)
+        except Diverged as exc:
+            walls["train_s"] = time.perf_counter() - started
+            return {"train_failed": str(exc), "wall_seconds": _rounded(walls)}
         walls["train_s"] = time.perf_counter() - started
         result: dict[str, Any] = {"constraints_met": trained.summary.get("constraints_met")}
         started = time.perf_counter()
@@ -191,8 +195,9 @@ def bars(algorithms: dict[str, Any], falls_count: bool) -> dict[str, Any]:
     if doi is None:
         return {}
     skills = doi.get("skills")
-    if skills is None:  # the export was refused: nothing was driven
-        return {"DOI export": {"measured": doi.get("export_refused"), "met": False}}
+    if skills is None:  # training diverged or the export was refused: nothing was driven
+        return {"DOI trained and exported": {
+            "measured": doi.get("train_failed") or doi.get("export_refused"), "met": False}}
     ratios = [s["vs_expert"] for s in skills]
     worst = None if None in ratios else min(ratios)  # None: the expert does not move forward
     out: dict[str, Any] = {
