@@ -240,25 +240,35 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                      "trace_episodes": (QUICK if args.quick else bd.Sizes(0)).trace_episodes},
         "bodies": {},
     }
+    # every body's players and files first, then the trainings: a run cut short still has
+    # every expert and player figure; the JSON is rewritten after each step
+    runs = {}
     for name in args.bodies:
         started = time.perf_counter()
-        body = BodyRun(be.BODIES[name], args)
-        entry = body.files()
-        entry["seeds"] = {}
+        runs[name] = BodyRun(be.BODIES[name], args)
+        result["bodies"][name] = {**runs[name].files(), "seeds": {}}
+        runs[name].walls["files_s"] = time.perf_counter() - started
+        _write(args.out, result)
+    for name, body in runs.items():
+        entry = result["bodies"][name]
         for seed in args.seeds:
-            seed_started = time.perf_counter()
+            started = time.perf_counter()
             entry["seeds"][str(seed)] = body.seed(seed)
-            entry["seeds"][str(seed)]["wall_s"] = round(time.perf_counter() - seed_started, 1)
-        entry["wall_seconds"] = {**_rounded(body.walls),
-                                 "total_s": round(time.perf_counter() - started, 1)}
-        result["bodies"][name] = entry
-        atomic_write_text(args.out / "result.json", json.dumps(result, indent=2) + "\n")
+            entry["seeds"][str(seed)]["wall_s"] = round(time.perf_counter() - started, 1)
+            entry["wall_seconds"] = _rounded(body.walls)
+            _write(args.out, result)
+        entry["wall_seconds"] = {**_rounded(body.walls), "total_s": round(
+            body.walls["files_s"] + sum(s["wall_s"] for s in entry["seeds"].values()), 1)}
     result["pass"] = {name: {seed: s["pass"] for seed, s in entry["seeds"].items()}
                       for name, entry in result["bodies"].items()}
     result["note"] = ("means over the evaluation episodes; wall times on a shared, loaded "
                       "machine move with its load")
-    atomic_write_text(args.out / "result.json", json.dumps(result, indent=2) + "\n")
+    _write(args.out, result)
     return result
+
+
+def _write(out: Path, result: dict[str, Any]) -> None:
+    atomic_write_text(out / "result.json", json.dumps(result, indent=2) + "\n")
 
 
 def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:

@@ -38,9 +38,12 @@ from npcskills.fileio import atomic_write_with
 
 MAX_DELTAS = 8
 """Directions per ARS update (the zoo's ``n_delta`` where smaller)."""
-POSTURE_WEIGHT = 0.5
+POSTURE_WEIGHT = 0.1
 """Per-step weight of a posture variant's penalty (its unit: the expert's own standard
-deviation of the feature); the forward reward is about the speed in m/s per step."""
+deviation of the feature); the forward reward is about the speed in m/s per step. At 0.5
+the HalfCheetah variants gave up most of the pace (0.69 and 0.29 m/s against the expert's
+1.70, budget 100,000); at 0.1 the penalty at the start (0.23 a step) is small beside the
+forward reward."""
 POSTURE_SHIFT = 1.5
 """A posture target: the expert's mean of the feature plus or minus this many of its own
 standard deviations."""
@@ -194,7 +197,8 @@ def action_joint(env: gym.Env[Any, Any]) -> str:
 
 def cache_path(cache: Path, body: Body, seed: int, variant: Variant, budget: int,
                steps: int = SEARCH_STEPS, at: int | None = None) -> Path:
-    tag = variant.name if variant.column is None else f"{variant.name}@{variant.target:g}"
+    tag = (variant.name if variant.column is None
+           else f"{variant.name}@{variant.target:g}w{POSTURE_WEIGHT:g}")
     tail = f"-steps{steps}" + ("" if at is None else f"-at{at}")
     return cache.expanduser() / body.name / f"{tag}-seed{seed}-budget{budget}{tail}.npz"
 

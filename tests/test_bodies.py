@@ -59,7 +59,7 @@ def test_the_result_has_every_figure_per_body_seed_and_algorithm(
     assert set(hopper["players"]) <= {"expert", "other_seed", "early_1", "early_2", "random",
                                       "posture_rooty+1.5sd", "posture_thigh_joint-1.5sd"}
     assert {"expert", "posture_rooty+1.5sd", "posture_thigh_joint-1.5sd"} <= set(hopper["players"])
-    assert set(hopper["wall_seconds"]) == {"experts_s", "data_s", "total_s"}
+    assert set(hopper["wall_seconds"]) == {"experts_s", "data_s", "files_s", "total_s"}
     seed = hopper["seeds"]["0"]
     assert set(seed["algorithms"]) == {"doi", "smodice", "bc"}
     for figures in seed["algorithms"].values():
