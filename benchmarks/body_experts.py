@@ -130,14 +130,25 @@ class LinearExpert:
         return out
 
     def save(self, path: Path) -> None:
-        arrays = {k: np.asarray(getattr(self, k), np.float64) for k in _FIELDS}
+        arrays: dict[str, Any] = {k: np.asarray(getattr(self, k), np.float64) for k in _FIELDS}
         atomic_write_with(path, lambda f: np.savez(f, **arrays))
 
     @staticmethod
     def load(path: Path) -> LinearExpert:
+        """A cached expert (``allow_pickle=False``); one that is not what :meth:`save` wrote
+        is an error naming the file (delete it and the search runs again)."""
         with np.load(path, allow_pickle=False) as z:
-            values = {k: z[k] for k in _FIELDS}
-        return LinearExpert(**{k: (float(v) if v.ndim == 0 else v) for k, v in values.items()})
+            missing = [k for k in _FIELDS if k not in z.files]
+            if missing:
+                raise RuntimeError(f"{path}: not a cached expert (no '{missing[0]}')")
+            v = {k: np.asarray(z[k], np.float64) for k in _FIELDS}
+        expert = LinearExpert(v["weight"], v["bias"], v["obs_mean"], v["obs_var"],
+                              float(v["clip_obs"]), float(v["epsilon"]), v["low"], v["high"])
+        a, d = expert.weight.shape if expert.weight.ndim == 2 else (-1, -1)
+        if a < 1 or any(getattr(expert, k).shape != (n,) for k, n in (
+                ("bias", a), ("obs_mean", d), ("obs_var", d), ("low", a), ("high", a))):
+            raise RuntimeError(f"{path}: a cached expert's arrays do not fit one another")
+        return expert
 
 
 _FIELDS = ("weight", "bias", "obs_mean", "obs_var", "clip_obs", "epsilon", "low", "high")

@@ -136,7 +136,8 @@ def skill_identifiability(episodes: Sequence[Sequence[Episode]], columns: list[i
                           mean: NDArray[np.floating], std: NDArray[np.floating]) -> float | None:
     """:func:`npcskills.evaluate.metrics.identifiability` on each episode's mean diversity
     features, in the offline data's standard deviations."""
-    return identifiability(normalised_means(episodes, columns, mean, std))
+    found: float | None = identifiability(normalised_means(episodes, columns, mean, std))
+    return found
 
 
 def print_json(result: dict[str, Any]) -> None:

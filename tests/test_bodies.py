@@ -148,6 +148,15 @@ def test_a_cached_expert_is_bit_identical_and_a_seed_fixes_the_search(tmp_path: 
     assert np.array_equal(runs[0].actions, runs[1].actions)
     other, _ = be.find_expert(body, 4, 200, tmp_path / "a", steps=20)
     assert not np.array_equal(other.weight, first.weight)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, weight=first.weight)
+    with pytest.raises(RuntimeError, match="no 'bias'"):
+        be.LinearExpert.load(bad)
+    arrays = {k: getattr(first, k) for k in ("weight", "bias", "obs_var", "clip_obs",
+                                              "epsilon", "low", "high")}
+    np.savez(bad, obs_mean=np.zeros(3), **arrays)  # the swimmer observes 8 numbers
+    with pytest.raises(RuntimeError, match="do not fit"):
+        be.LinearExpert.load(bad)
 
 
 def test_bad_arguments_are_refused_before_any_work(capsys: pytest.CaptureFixture[str]) -> None:
