@@ -73,7 +73,7 @@ def players(body: be.Body, sizes: Sizes, cache: Path,
     """Every player of the protocol (searched once, then from the cache)."""
     budget = sizes.budget
     early_at = [budget // 8, budget // 4]
-    steps = min(sizes.steps, be.SEARCH_STEPS)
+    steps = be.search_steps(body, sizes.steps)
     expert, early = be.find_expert(body, 0, budget, cache, checkpoints=early_at, steps=steps)
     other, _ = be.find_expert(body, 1, budget, cache, steps=steps)
     probe = [PROBE_SEED0 + i for i in range(PROBE_EPISODES)]

@@ -49,10 +49,18 @@ POSTURE_SHIFT = 1.5
 standard deviations."""
 DEFAULT_CACHE = Path("~/.cache/npcskills/bodies")
 SEARCH_STEPS = 200
-"""Each candidate is scored on one episode of at most this many steps (Gymnasium's limit is
-1000): a fifth of the cost per update, five times the updates in the same budget (with
-1000-step episodes, 200,000 steps gave HalfCheetah 12 updates and 0.28 m/s). Every expert is
-then judged on 1000-step episodes (speed, falls)."""
+"""On a body that cannot fall, each candidate is scored on one episode of at most this many
+steps (Gymnasium's limit is 1000): its reward a step is the same all along, and a fifth of
+the cost per update gives five times the updates in the same budget (with 1000-step
+episodes, 200,000 steps gave HalfCheetah 12 updates and 0.28 m/s; with 200, 100,000 gave
+1.70). On a body that can fall the episode is Gymnasium's whole 1000 steps, as in the ARS
+paper and the zoo: scored on 200 steps, Hopper's expert (2.20 m/s) fell near step 200 in
+every 1000-step episode. Every expert is judged on 1000-step episodes (speed, falls)."""
+
+
+def search_steps(body: Body, episode_steps: int = 1000) -> int:
+    """The search's episode length for ``body`` (never above the episodes it will play)."""
+    return min(episode_steps, episode_steps if body.falls else SEARCH_STEPS)
 
 
 @dataclass(frozen=True)
