@@ -23,6 +23,7 @@ bit-identically to the one the search returned.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,10 +80,15 @@ class Body:
 
 BODIES: dict[str, Body] = {b.name: b for b in (
     # rl-baselines3-zoo hyperparams/ars.yml, the -v3 entries (Swimmer: no normalisation there;
-    # normalised here as for the others, one rule for every body)
+    # normalised here as for the others, one rule for every body). alive_bonus_offset: the
+    # zoo's -1 for Hopper and Walker2d takes the healthy reward out; at 1e5 steps (the zoo
+    # runs 7e6 and 7.5e7) Hopper's expert then ran 1.82 m/s and fell in 5 of 5 1000-step
+    # episodes (after 315 steps on average), so the healthy reward is kept (0): every body
+    # is scored on the env's own reward
+
     Body("halfcheetah", "HalfCheetah-v5", 0.02, 0.03, 32, 4, 0.0, falls=False),
-    Body("hopper", "Hopper-v5", 0.01, 0.025, 8, 4, -1.0, falls=True),
-    Body("walker2d", "Walker2d-v5", 0.03, 0.025, 40, 30, -1.0, falls=True),
+    Body("hopper", "Hopper-v5", 0.01, 0.025, 8, 4, 0.0, falls=True),
+    Body("walker2d", "Walker2d-v5", 0.03, 0.025, 40, 30, 0.0, falls=True),
     Body("swimmer", "Swimmer-v5", 0.02, 0.01, 1, 1, 0.0, falls=False),
 )}
 
@@ -216,10 +222,17 @@ def action_joint(env: gym.Env[Any, Any]) -> str:
 
 def cache_path(cache: Path, body: Body, seed: int, variant: Variant, budget: int,
                steps: int = SEARCH_STEPS, at: int | None = None) -> Path:
-    tag = (variant.name if variant.column is None
-           else f"{variant.name}@{variant.target:g}w{POSTURE_WEIGHT:g}")
+    tag = variant.name if variant.column is None else f"{variant.name}@{variant.target:g}"
     tail = f"-steps{steps}" + ("" if at is None else f"-at{at}")
-    return cache.expanduser() / body.name / f"{tag}-seed{seed}-budget{budget}{tail}.npz"
+    return cache.expanduser() / f"{body.name}-{settings_tag(body)}" / (
+        f"{tag}-seed{seed}-budget{budget}{tail}.npz")
+
+
+def settings_tag(body: Body) -> str:
+    """A short hash of everything else a search depends on: a change of the body's ARS
+    settings or of this module's search rules is a new cache folder, never a stale hit."""
+    text = repr((body, MAX_DELTAS, SEARCH_STEPS, POSTURE_WEIGHT, POSTURE_SHIFT))
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def find_expert(body: Body, seed: int, budget: int, cache: Path, variant: Variant = SPEED,
