@@ -81,14 +81,14 @@ class Body:
 BODIES: dict[str, Body] = {b.name: b for b in (
     # rl-baselines3-zoo hyperparams/ars.yml, the -v3 entries (Swimmer: no normalisation there;
     # normalised here as for the others, one rule for every body). alive_bonus_offset: the
-    # zoo's -1 for Hopper and Walker2d takes the healthy reward out; at 1e5 steps (the zoo
-    # runs 7e6 and 7.5e7) Hopper's expert then ran 1.82 m/s and fell in 5 of 5 1000-step
-    # episodes (after 315 steps on average), so the healthy reward is kept (0): every body
-    # is scored on the env's own reward
+    # zoo's -1 for Hopper and Walker2d takes the healthy reward out. At a budget of 1e5 steps
+    # (the zoo runs 7e6 and 7.5e7) Hopper's expert then runs 1.82 m/s and falls in 5 of 5
+    # 1000-step episodes (after 315 steps on average); with the healthy reward kept (0) it
+    # stands (0.05 m/s, no fall). Neither is an expert: Hopper needs a larger --budget
 
     Body("halfcheetah", "HalfCheetah-v5", 0.02, 0.03, 32, 4, 0.0, falls=False),
-    Body("hopper", "Hopper-v5", 0.01, 0.025, 8, 4, 0.0, falls=True),
-    Body("walker2d", "Walker2d-v5", 0.03, 0.025, 40, 30, 0.0, falls=True),
+    Body("hopper", "Hopper-v5", 0.01, 0.025, 8, 4, -1.0, falls=True),
+    Body("walker2d", "Walker2d-v5", 0.03, 0.025, 40, 30, -1.0, falls=True),
     Body("swimmer", "Swimmer-v5", 0.02, 0.01, 1, 1, 0.0, falls=False),
 )}
 
