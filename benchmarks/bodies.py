@@ -12,7 +12,9 @@ training seed, for each algorithm:
    height and pitch where the body has them, joint angles). ``--set key=value`` reaches
    the trainer as ``npcskills train --set`` does (``npcskills.train.config.parse_overrides``).
 2. **Export** with ``npcskills.exporters.onnx.export(..., bundle=True)``; the parity figures
-   come from its manifest entries. A refused export (ParityError) is recorded, not raised.
+   come from its manifest entries. A refused export (ParityError) is recorded as a failed
+   bar, and its skills are then driven through their torch policies (the gate's reference)
+   so that the method's figures are still measured.
 3. **Drive** every skill through :mod:`npcskills.runtime` alone (gymdrive.py), 5 episodes
    of 1000 steps from reset seeds disjoint from the data's; the expert on the same seeds.
 4. **Measure** per skill its mean forward speed (``info["x_velocity"]``) against the
@@ -155,15 +157,20 @@ class BodyRun:
         started = time.perf_counter()
         try:
             exported = export(where / "run", where / "onnx", bundle=True)
-        except ParityError as exc:
-            walls["export_s"] = time.perf_counter() - started
-            return {**result, "export_refused": str(exc), "wall_seconds": _rounded(walls)}
+            result["parity"] = {f["file"]: f["parity_max_abs_diff"] for f in exported.files}
+            result["parity_tolerance"] = exported.files[0]["parity_tolerance"]
+        except ParityError as exc:  # issue 25 item 4: the skills are still measured
+            result["export_refused"] = str(exc)
         walls["export_s"] = time.perf_counter() - started
-        result["parity"] = {f["file"]: f["parity_max_abs_diff"] for f in exported.files}
-        result["parity_tolerance"] = exported.files[0]["parity_tolerance"]
         started = time.perf_counter()
-        skills = gymdrive.drive(where / "onnx", self.env, self.names, self.seeds,
-                                self.sizes.steps)
+        if "export_refused" in result:
+            result["driven_through"] = "torch: the export was refused"
+            skills = gymdrive.drive_torch(where / "run", self.env, self.names, self.seeds,
+                                          self.sizes.steps)
+        else:
+            result["driven_through"] = "npcskills.runtime (onnxruntime)"
+            skills = gymdrive.drive(where / "onnx", self.env, self.names, self.seeds,
+                                    self.sizes.steps)
         walls["drive_s"] = time.perf_counter() - started
         gamma = float(yaml.safe_load((where / "run" / "config.yaml").read_text())["gamma"])
         result.update(self.figures(skills, gamma))
@@ -195,9 +202,8 @@ def bars(algorithms: dict[str, Any], falls_count: bool) -> dict[str, Any]:
     if doi is None:
         return {}
     skills = doi.get("skills")
-    if skills is None:  # training diverged or the export was refused: nothing was driven
-        return {"DOI trained and exported": {
-            "measured": doi.get("train_failed") or doi.get("export_refused"), "met": False}}
+    if skills is None:  # training diverged: nothing was driven
+        return {"DOI trained": {"measured": doi.get("train_failed"), "met": False}}
     ratios = [s["vs_expert"] for s in skills]
     worst = None if None in ratios else min(ratios)  # None: the expert does not move forward
     out: dict[str, Any] = {
@@ -212,6 +218,8 @@ def bars(algorithms: dict[str, Any], falls_count: bool) -> dict[str, Any]:
     if falls_count:
         total = sum(s["falls"] for s in skills)
         out["no DOI falls"] = {"measured": total, "met": total == BARS["falls"]}
+    if "export_refused" in doi:  # the figures above are the torch policies'
+        out["DOI exported (bundle)"] = {"measured": doi["export_refused"], "met": False}
     if smodice is not None:
         ours = doi["successor_feature_distance"]["mean_pairwise"]
         theirs = (smodice.get("successor_feature_distance") or {}).get("mean_pairwise")

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from npcskills.evaluate.metrics import identifiability  # noqa: E402
-from npcskills.runtime import SkillPolicy, SkillSet  # noqa: E402
+from npcskills.runtime import SkillController, SkillPolicy, SkillSet  # noqa: E402
 
 
 @dataclass
@@ -108,19 +108,56 @@ def drive(export_dir: Path, env: gym.Env[Any, Any], obs_names: Sequence[str],
 
 def drive_skill(policy: SkillPolicy, env: gym.Env[Any, Any], obs_names: Sequence[str],
                 env_actions: Sequence[str], seeds: Sequence[int], steps: int) -> list[Episode]:
-    missing = sorted(set(env_actions) - set(policy.action_names))
+    order = _action_order(str(policy.path), policy.action_names, env_actions)
+    return drive_controller(policy.controller(1, obs_names), order, env, seeds, steps)
+
+
+def drive_torch(run_dir: Path, env: gym.Env[Any, Any], obs_names: Sequence[str],
+                seeds: Sequence[int], steps: int) -> list[list[Episode]]:
+    """Every skill's torch policy, the reference the export's parity gate compares with
+    (:func:`npcskills.exporters.onnx.torch_reference`, scaled to the action bounds as the
+    native asset is), through the same :class:`~npcskills.runtime.SkillController`: what
+    the skills do when the gate refused the export."""
+    from npcskills.exporters.onnx import torch_reference
+    from npcskills.exporters.run import TrainedRun
+
+    run = TrainedRun.from_run_dir(run_dir)
+    saved = run.saved
+    frames = saved.policy_features or saved.observation_names
+    order = _action_order(str(run_dir), saved.action_names, action_names(env))
+    low, high = saved.action_low, saved.action_high
+    out = []
+    for z in range(saved.skills):
+        def act(stacked: NDArray[np.float32], z: int = z) -> NDArray[np.float32]:
+            unit = torch_reference(run, stacked.astype(np.float32))[z]  # (B, A) in [-1, 1]
+            scaled: NDArray[np.float32] = low + (unit + 1.0) / 2.0 * (high - low)
+            return scaled
+
+        controller = SkillController(act, frames, saved.history, 1, obs_names, str(run_dir))
+        out.append(drive_controller(controller, order, env, seeds, steps))
+    return out
+
+
+def _action_order(where: str, names: Sequence[str], env_actions: Sequence[str]) -> list[int]:
+    """The policy's action column for each of the env's actuators, by name."""
+    missing = sorted(set(env_actions) - set(names))
     if missing:
-        raise RuntimeError(f"{policy.path}: the asset has no action {missing[0]}")
-    order = [policy.action_names.index(n) for n in env_actions]  # asset column per actuator
-    controller = policy.controller(1, obs_names)
+        raise RuntimeError(f"{where}: the policy has no action {missing[0]}")
+    return [list(names).index(n) for n in env_actions]
+
+
+def drive_controller(controller: SkillController, order: Sequence[int], env: gym.Env[Any, Any],
+                     seeds: Sequence[int], steps: int) -> list[Episode]:
+    """One episode per seed; the controller's history is zero-filled at each start."""
+    columns = list(order)
 
     def choose(_: int, obs: NDArray[np.float64]) -> NDArray[np.float32]:
-        action: NDArray[np.float32] = controller(obs.astype(np.float32))[order]
+        action: NDArray[np.float32] = controller(obs.astype(np.float32))[columns]
         return action
 
     episodes = []
     for seed in seeds:
-        controller.reset()  # zero-filled history at each episode's start
+        controller.reset()
         episodes.append(play(env, seed, steps, choose))
     return episodes
 

@@ -116,6 +116,24 @@ def test_the_minari_dataset_is_the_players_episodes_replayed(
     assert data.terminals[rows][-1] == replay.terminated
 
 
+def test_the_exported_skills_act_as_their_torch_policies_on_the_driven_states(
+        quick: tuple[Path, Path, dict[str, Any]]) -> None:
+    out, _, result = quick
+    run = out / "hopper" / "seed0" / "doi"
+    assert result["bodies"]["hopper"]["seeds"]["0"]["algorithms"]["doi"]["driven_through"] \
+        == "npcskills.runtime (onnxruntime)"
+    env = gymdrive.make_env("Hopper-v5", bodies.QUICK.steps)
+    names = be.observation_names(env)
+    onnx = gymdrive.drive(run / "onnx", env, names, [bd.EVAL_SEED0], bodies.QUICK.steps)
+    torch = gymdrive.drive_torch(run / "run", env, names, [bd.EVAL_SEED0], bodies.QUICK.steps)
+    assert len(onnx) == len(torch) == 2
+    for a, b in zip(onnx, torch):
+        assert a[0].actions.shape == b[0].actions.shape
+        np.testing.assert_allclose(a[0].actions, b[0].actions, atol=1e-5)
+        np.testing.assert_allclose(a[0].states, b[0].states, atol=1e-4)
+    assert not np.allclose(onnx[0][0].actions[:5], onnx[1][0].actions[:5])  # two policies
+
+
 def test_traces_are_the_experts_states_from_seeds_the_data_never_used(
         quick: tuple[Path, Path, dict[str, Any]]) -> None:
     out, cache, _ = quick
@@ -166,3 +184,21 @@ def test_bad_arguments_are_refused_before_any_work(capsys: pytest.CaptureFixture
     with pytest.raises(SystemExit) as exc:
         bodies.parse(["--bodies", "ant"])
     assert exc.value.code == 2
+
+
+def test_a_refused_export_fails_its_bar_and_keeps_the_skills_figures() -> None:
+    skill = {"vs_expert": 0.9, "falls": 0}
+    doi = {"skills": [skill, skill], "identifiability": 1.0,
+           "successor_feature_distance": {"mean_pairwise": 3.0},
+           "export_refused": "parity check failed: ..."}
+    smodice = {"successor_feature_distance": {"mean_pairwise": 1.0}}
+    found = bodies.bars({"doi": doi, "smodice": smodice}, falls_count=True)
+    assert found["DOI exported (bundle)"]["met"] is False
+    assert found["every DOI skill >= 0.7x the expert's forward speed"]["met"] is True
+    assert found["DOI SF spread >= 1.5x SMODICE's"]["measured"] == 3.0
+    del doi["export_refused"]
+    assert all(b["met"] for b in bodies.bars({"doi": doi, "smodice": smodice}, True).values())
+    doi["skills"] = [skill, {"vs_expert": None, "falls": 1}]  # None: the expert stood still
+    found = bodies.bars({"doi": doi}, falls_count=True)
+    assert not found["every DOI skill >= 0.7x the expert's forward speed"]["met"]
+    assert found["no DOI falls"] == {"measured": 1, "met": False}
