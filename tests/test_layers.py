@@ -25,6 +25,8 @@ LOCAL_IMPORTS_ALLOWED: dict[str, set[str]] = {
     "npcskills/sweep/trial.py": {"*"},
     # the [record] extra
     "npcskills/record.py": {"pygame", "os"},
+    # the [minari] extra: read only where a Minari dataset is
+    "npcskills/data/minarifolder.py": {"minari"},
 }
 """Module -> the modules it may import inside a function ("*": any)."""
 

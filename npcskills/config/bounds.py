@@ -18,6 +18,7 @@ from typing import Any
 from npcskills import characters
 from npcskills.algorithms import ALGORITHMS
 from npcskills.config.schema import LEAVE_OUT, WEIGHTS, TrainConfig
+from npcskills.data.minarifolder import minari_data_dir
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
 from npcskills.errors import UserError
@@ -352,10 +353,11 @@ def check_dataset_folder(path: Path) -> None:
     problem = path_problem(path)
     if problem is not None:
         raise UserError(f"'data.dataset' {problem}")
-    if not (path / METADATA).is_file():
+    if not (path / METADATA).is_file() and minari_data_dir(path) is None:
         raise UserError(
             f"{path}: is a folder without {METADATA}; 'data.dataset' must be a .npz file or a "
-            "dataset folder (.npy arrays and metadata.json, written by npcskills collect)"
+            "dataset folder (.npy arrays and metadata.json, written by npcskills collect, or a "
+            "Minari dataset: its folder or its data/ folder)"
         )
 
 
