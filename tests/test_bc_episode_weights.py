@@ -87,3 +87,29 @@ def test_off_each_row_keeps_its_own_weight(tmp_path: Path) -> None:
     by_hand = _loss_by_hand(trainer, used)
     assert not np.isclose(by_hand, _loss_by_hand(trainer, _episode_means(used, episode_ids)))
     np.testing.assert_allclose(trainer.phases["policy"].step(state), by_hand, rtol=1e-5)
+
+
+def test_heaviest_keeps_the_fewest_episodes_that_hold_half_the_weight() -> None:
+    from npcskills.train.extraction import heaviest, likelier_half
+
+    mass = torch.tensor([[0.4, 0.3, 0.2, 0.1], [0.1, 0.1, 0.1, 0.7]], dtype=torch.float64)
+    assert heaviest(mass).tolist() == [[True, True, False, False], [False, False, False, True]]
+    # of the kept ones, the better explained half of the weight (by mean log-likelihood)
+    loglik = torch.tensor([[-1.0, -5.0, -2.0, -3.0], [0.0, -1.0, -2.0, -9.0]])
+    every = torch.ones(2, 4, dtype=torch.bool)
+    assert likelier_half(loglik, mass, every).tolist() == [  # skill 1's best three hold 0.3
+        [True, False, True, False], [True, True, True, True]]
+    assert likelier_half(loglik, mass, heaviest(mass)).tolist() == [
+        [True, False, False, False], [False, False, False, True]]
+
+
+def test_focus_clones_only_the_kept_episodes(tmp_path: Path) -> None:
+    trainer, episode_ids = _trainer(tmp_path / "focus", extraction={"focus": "heaviest"})
+    state = trainer.state
+    weights = bc_weights(trainer.context, state, None)(_rows(trainer)).numpy()
+    assert state.episode_mask is not None
+    kept = state.episode_mask.numpy()[:, np.unique(episode_ids, return_inverse=True)[1]]
+    assert (weights[~kept] == 0).all() and (weights[kept] > 0).all()
+    mass = np.exp(state.log_eta[:, : trainer.data.n].numpy().astype(np.float64))
+    held = (mass * kept).sum(axis=1) / mass.sum(axis=1)
+    assert (held >= 0.5).all() and (held < 1).all()

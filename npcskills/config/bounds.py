@@ -17,7 +17,7 @@ from typing import Any
 
 from npcskills import characters
 from npcskills.algorithms import ALGORITHMS
-from npcskills.config.schema import LEAVE_OUT, WEIGHTS, TrainConfig
+from npcskills.config.schema import FOCUS, LEAVE_OUT, WEIGHTS, TrainConfig
 from npcskills.data.minarifolder import minari_data_dir
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
@@ -195,6 +195,7 @@ BOUNDS: dict[str, Bound] = {
         1, 1_000_000,
     ),
     "extraction.weights": Bound("the two weightings behaviour cloning knows", choices=WEIGHTS),
+    "extraction.focus": Bound("the selections behaviour cloning knows", choices=FOCUS),
     "extraction.leave_out": Bound(
         "train.log says how many rows it takes out", choices=LEAVE_OUT,
     ),

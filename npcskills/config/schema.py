@@ -125,6 +125,8 @@ ROW, EPISODE = "row", "episode"
 WEIGHTS = (ROW, EPISODE)
 NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
+HEAVIEST, LIKELY = "heaviest", "likely"
+FOCUS = (NONE, HEAVIEST, LIKELY)
 
 
 @dataclass
@@ -145,6 +147,12 @@ class ExtractionConfig:
     """What each row is weighted by: ``row``, its skill's ratio (clipped by
     ``ratios.log_ratio_clip``); ``episode``, its skill's mean weight over the row's episode,
     so a skill clones whole episodes in the shares its ratios give them (docs/method.md,
+    "Policy extraction")."""
+    focus: str = NONE
+    """Which of a skill's episodes it clones: ``none``, all its weighted episodes;
+    ``heaviest``, its heaviest episodes that hold half its weight; ``likely``, twice during
+    cloning (at 1/3 and 2/3 of the steps) the half of its weight whose episodes its policy
+    explains best (a single gait rather than the average of several; docs/method.md,
     "Policy extraction")."""
     leave_out: str = NONE
     """Rows behaviour cloning gives weight 0 after ``weights``: ``none``; or

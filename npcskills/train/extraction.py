@@ -16,7 +16,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from npcskills.config.schema import EPISODE, TERMINAL_EPISODES, TrainConfig
+from npcskills.config.schema import (
+    EPISODE,
+    HEAVIEST,
+    LIKELY,
+    NONE,
+    TERMINAL_EPISODES,
+    TrainConfig,
+)
 from npcskills.errors import UserError
 from npcskills.train.diagnostics import terminal_episode_rows
 from npcskills.train.phases import Context
@@ -71,8 +78,48 @@ def episode_log_weights(log_w: Tensor, episode: Tensor) -> Tensor:
     return ((sums / rows).log() + top)[:, episode]
 
 
+def episode_mass(log_w: Tensor, episode: Tensor) -> Tensor:
+    """[Z, E] each skill's share of its weight on every episode (``log_w`` [Z, N])."""
+    top = log_w.max(dim=1, keepdim=True).values
+    count = int(episode.max()) + 1
+    mass = torch.zeros(log_w.shape[0], count, dtype=torch.float64)
+    mass.index_add_(1, episode, (log_w - top).exp().double())
+    return mass / mass.sum(dim=1, keepdim=True)
+
+
+def heaviest(mass: Tensor, share: float = 0.5) -> Tensor:
+    """[Z, E] bool: each skill's heaviest episodes, fewest first, that hold ``share`` of its
+    weight (at least one)."""
+    order = mass.argsort(dim=1, descending=True)
+    held = mass.gather(1, order).cumsum(dim=1)
+    keep_sorted = torch.cat([torch.ones(len(mass), 1, dtype=torch.bool),
+                             held[:, :-1] < share], dim=1)
+    return torch.zeros_like(keep_sorted).scatter(1, order, keep_sorted)
+
+
+def likelier_half(loglik: Tensor, mass: Tensor, mask: Tensor) -> Tensor:
+    """[Z, E] bool: of each skill's kept episodes, those whose mean log-likelihood under its
+    policy is at least the weighted median of the kept ones' (the half of its weight that its
+    policy explains best; at least one episode)."""
+    out = mask.clone()
+    for z in range(len(mask)):
+        kept = torch.nonzero(mask[z])[:, 0]
+        order = kept[loglik[z, kept].argsort(descending=True)]
+        held = mass[z, order].cumsum(0) / mass[z, order].sum().clamp_min(1e-300)
+        keep = torch.cat([torch.ones(1, dtype=torch.bool), held[:-1] < 0.5])
+        out[z] = False
+        out[z, order[keep]] = True
+    return out
+
+
+FOCUS_FRACTIONS = (1 / 3, 2 / 3)
+"""Where in the policy phase ``extraction.focus: likely`` halves each skill's episodes."""
+
+
 def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> Weights:
-    """The weights every policy step clones with, from the final ratios (built once)."""
+    """The weights every policy step clones with, from the final ratios (built once); with
+    ``extraction.focus`` the episodes a skill does not clone get weight 0 (the state's
+    ``episode_mask``, which ``likely`` narrows during the phase)."""
     n, read = ctx.data.n, ctx.read
     if ctx.config.extraction.weights == EPISODE:
         table = episode_log_weights(read.weights(state.log_eta[:, :n]), ctx.data.episode)
@@ -85,9 +132,19 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
         def log_weights(idx: Tensor) -> Tensor:
             return read.weights(torch.gather(log_eta, 1, idx))
 
-    if left_out is None:
-        return lambda idx: log_weights(idx).exp()
-    return lambda idx: log_weights(idx).exp().masked_fill(left_out[idx], 0.0)
+    episode = ctx.data.episode
+    if ctx.config.extraction.focus != NONE and state.episode_mask is None:
+        mass = episode_mass(read.weights(state.log_eta[:, :n]), episode)
+        state.episode_mask = (heaviest(mass) if ctx.config.extraction.focus == HEAVIEST
+                              else torch.ones(mass.shape, dtype=torch.bool))
+
+    def weights(idx: Tensor) -> Tensor:
+        w = log_weights(idx).exp()
+        if state.episode_mask is not None:
+            w = w.masked_fill(~torch.gather(state.episode_mask, 1, episode[idx]), 0.0)
+        return w if left_out is None else w.masked_fill(left_out[idx], 0.0)
+
+    return weights
 
 
 class PolicyPhase:
@@ -113,6 +170,8 @@ class PolicyPhase:
         self.held = held[torch.from_numpy(pick)]  # [H] the rows a check scores
         selecting = ctx.config.experimental.policy_selection_episodes > 0
         self.snapshot_marks = snapshot_steps(self.steps) if selecting else ()
+        self.focus_marks = (tuple(max(1, round(self.steps * f)) for f in FOCUS_FRACTIONS)
+                            if extraction.focus == LIKELY else ())
         self.weights: Weights | None = None  # built at the phase's first step, not saved
 
     def total(self) -> int:
@@ -147,10 +206,29 @@ class PolicyPhase:
             state.policy_snapshots[state.step] = {
                 k: v.detach().clone() for k, v in state.networks.policies.state_dict().items()
             }
+        if state.step in self.focus_marks:
+            self._focus(state)
         if self.patience and state.step % self.every == 0:
             state.held_out.append(self.held_out_loss(state))
             if stalled(state.held_out, self.patience):
                 state.stopped[self.name] = state.step
+
+    @torch.no_grad()
+    def _focus(self, state: TrainerState) -> None:
+        """``likely``: each skill keeps the half of its weight its policy explains best."""
+        ctx, z, n = self.ctx, self.ctx.config.skills, self.ctx.data.n
+        episode = ctx.data.episode
+        total = torch.zeros(z, int(episode.max()) + 1, dtype=torch.float64)
+        chunk = ctx.config.optimiser.chunk_size
+        for start in range(0, n, chunk):
+            rows = torch.arange(start, min(n, start + chunk)).expand(z, -1)  # [Z, C]
+            lp = state.networks.policies.log_prob(ctx.data.policy.of(rows),
+                                                  ctx.data.unit_actions.gather(rows))
+            total.index_add_(1, episode[start : start + rows.shape[1]], lp.double())
+        loglik = total / torch.bincount(episode).double()
+        mass = episode_mass(ctx.read.weights(state.log_eta[:, :n]), episode)
+        assert state.episode_mask is not None
+        state.episode_mask = likelier_half(loglik, mass, state.episode_mask)
 
     @torch.no_grad()
     def held_out_loss(self, state: TrainerState) -> list[float]:

@@ -37,7 +37,8 @@ class Networks:
 
 
 OPTIONAL: dict[str, Any] = {"mu_scale": None, "policy_snapshots": {}, "feasible_log_eta": None,
-                            "ratio_change": [], "settled": 0, "held_out": [], "stopped": {}}
+                            "ratio_change": [], "settled": 0, "held_out": [], "stopped": {},
+                            "episode_mask": None}
 """Fields that checkpoints from before they existed lack, and what they then start as
 (``mu_scale`` None: ones, as a new run's)."""
 
@@ -73,6 +74,8 @@ class TrainerState:
     settled: int = 0
     held_out: list[list[float]] = field(default_factory=list)
     stopped: dict[str, int] = field(default_factory=dict)  # phase -> its step (loop: iteration)
+    # the episodes each skill clones (extraction.focus), [Z, E] bool; None: all
+    episode_mask: Tensor | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, the networks and optimisers as their state_dicts, the generator as
