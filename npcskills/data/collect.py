@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
@@ -19,6 +21,7 @@ import npcskills
 from npcskills import envs
 from npcskills import progress as progress_module
 from npcskills.behaviours import MIXED, behaviour_factory, behaviour_names, mixed_episode_behaviours
+from npcskills.behaviours.base import BehaviourFactory
 from npcskills.data.dataset import DatasetMetadata, OfflineDataset
 from npcskills.data.traces import ExpertTraces
 from npcskills.envs.base import CharacterEnv
@@ -68,6 +71,44 @@ def collect(
     progress: bool = True,
 ) -> tuple[OfflineDataset, CollectionSummary]:
     """Run ``episodes`` episodes of ``behaviour`` and return them as a dataset."""
+    labels = _episode_behaviours(character, behaviour, episodes, seed)
+    env = envs.make(character)
+    cls = envs.character_class(character)
+    character_env = env.unwrapped
+    assert isinstance(character_env, CharacterEnv)
+    rows = _Rows()
+    start = time.perf_counter()
+    bar = _progress_bar(character, behaviour, episodes, progress)
+    try:
+        for episode, label in enumerate(labels):
+            env_seed, rng = episode_seeds(seed, episode)
+            controller = behaviour_factory(character, label)
+            rows.add_episode(env, controller, character_env, env_seed, rng, episode)
+            bar.update(1)
+            bar.set_postfix(steps=len(rows.obs), refresh=False)
+    finally:
+        bar.close()
+        env.close()
+    seconds = time.perf_counter() - start
+    metadata = _metadata(character, cls, behaviour, seed, episodes, labels)
+    dataset = OfflineDataset.from_arrays(
+        rows.arrays(), metadata, where=f"collected {character}/{behaviour}"
+    )
+    summary = CollectionSummary(
+        character=character,
+        behaviour=behaviour,
+        episodes=episodes,
+        transitions=dataset.size,
+        seconds=seconds,
+        task_metric_name=cls.task_metric_name,
+        task_metric_mean=float(np.mean(rows.metrics)),
+        falls=rows.falls,
+    )
+    return dataset, summary
+
+
+def _episode_behaviours(character: str, behaviour: str, episodes: int, seed: int) -> list[str]:
+    """The behaviour each episode plays, after the request is checked."""
     if episodes < 1:
         raise UserError(f"--episodes must be at least 1, got {episodes}")
     if seed < 0:
@@ -76,26 +117,16 @@ def collect(
         behaviour_factory(character, behaviour)  # raises the readable error
     if behaviour == MIXED:
         mixing = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-        labels = mixed_episode_behaviours(character, episodes, mixing)
-    else:
-        labels = [behaviour] * episodes
-    env = envs.make(character)
-    cls = envs.character_class(character)
-    character_env = env.unwrapped
-    assert isinstance(character_env, CharacterEnv)
-    obs_rows: list[np.ndarray] = []
-    act_rows: list[np.ndarray] = []
-    next_rows: list[np.ndarray] = []
-    terminals: list[bool] = []
-    timeouts: list[bool] = []
-    episode_ids: list[int] = []
-    metrics: list[float] = []
-    falls = 0
-    start = time.perf_counter()
+        return mixed_episode_behaviours(character, episodes, mixing)
+    return [behaviour] * episodes
+
+
+def _progress_bar(character: str, behaviour: str, episodes: int, progress: bool) -> tqdm[Any]:
+    """A bar on a terminal; one line on a file or a pipe, not every refresh of a bar."""
     bar_on = progress and progress_module.stderr_is_terminal()
-    if progress and not bar_on:  # a file or a pipe: one line, not every refresh of a bar
+    if progress and not bar_on:
         print(f"collect {character}/{behaviour}: {episodes} episodes", file=sys.stderr)
-    bar = tqdm(
+    return tqdm(
         total=episodes,
         unit="ep",
         desc=f"collect {character}/{behaviour}",
@@ -103,34 +134,71 @@ def collect(
         file=sys.stderr,
         dynamic_ncols=True,
     )
-    try:
-        for episode, label in enumerate(labels):
-            env_seed, rng = episode_seeds(seed, episode)
-            obs, _ = env.reset(seed=env_seed)
-            controller = behaviour_factory(character, label)(character_env, rng)
-            length = 0
-            while True:
-                action = controller.act(obs)
-                next_obs, _, terminated, truncated, info = env.step(action)
-                obs_rows.append(obs)
-                act_rows.append(action)
-                next_rows.append(next_obs)
-                terminals.append(terminated)
-                timeouts.append(truncated and not terminated)
-                length += 1
-                obs = next_obs
-                if terminated or truncated:
-                    break
-            episode_ids.extend([episode] * length)
-            metrics.append(float(info["task_metric"]))
-            falls += int(terminated)
-            bar.update(1)
-            bar.set_postfix(steps=len(obs_rows), refresh=False)
-    finally:
-        bar.close()
-        env.close()
-    seconds = time.perf_counter() - start
-    metadata = DatasetMetadata(
+
+
+@dataclass
+class _Rows:
+    """The transitions collected so far, one list entry per row (per episode: ``metrics``)."""
+
+    obs: list[np.ndarray] = field(default_factory=list)
+    act: list[np.ndarray] = field(default_factory=list)
+    next: list[np.ndarray] = field(default_factory=list)
+    terminals: list[bool] = field(default_factory=list)
+    timeouts: list[bool] = field(default_factory=list)
+    episode_ids: list[int] = field(default_factory=list)
+    metrics: list[float] = field(default_factory=list)
+    falls: int = 0
+
+    def add_episode(
+        self,
+        env: gym.Env,  # type: ignore[type-arg]
+        controller_factory: BehaviourFactory,
+        character_env: CharacterEnv,
+        env_seed: int,
+        rng: np.random.Generator,
+        episode: int,
+    ) -> None:
+        """Play one episode to its end (the environment is reset before the controller is
+        made, as the controller may read the reset state)."""
+        obs, _ = env.reset(seed=env_seed)
+        controller = controller_factory(character_env, rng)
+        length = 0
+        while True:
+            action = controller.act(obs)
+            next_obs, _, terminated, truncated, info = env.step(action)
+            self.obs.append(obs)
+            self.act.append(action)
+            self.next.append(next_obs)
+            self.terminals.append(terminated)
+            self.timeouts.append(truncated and not terminated)
+            length += 1
+            obs = next_obs
+            if terminated or truncated:
+                break
+        self.episode_ids.extend([episode] * length)
+        self.metrics.append(float(info["task_metric"]))
+        self.falls += int(terminated)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "observations": np.stack(self.obs),
+            "actions": np.stack(self.act),
+            "next_observations": np.stack(self.next),
+            "terminals": np.array(self.terminals),
+            "timeouts": np.array(self.timeouts),
+            "episode_ids": np.array(self.episode_ids, dtype=np.int64),
+        }
+
+
+def _metadata(
+    character: str,
+    cls: type[CharacterEnv],
+    behaviour: str,
+    seed: int,
+    episodes: int,
+    labels: list[str],
+) -> DatasetMetadata:
+    return DatasetMetadata(
         env=character,
         observation_names=cls.observation_names,
         action_names=cls.action_names,
@@ -147,29 +215,6 @@ def collect(
             "npcskills_version": npcskills.__version__,
         },
     )
-    dataset = OfflineDataset.from_arrays(
-        {
-            "observations": np.stack(obs_rows),
-            "actions": np.stack(act_rows),
-            "next_observations": np.stack(next_rows),
-            "terminals": np.array(terminals),
-            "timeouts": np.array(timeouts),
-            "episode_ids": np.array(episode_ids, dtype=np.int64),
-        },
-        metadata,
-        where=f"collected {character}/{behaviour}",
-    )
-    summary = CollectionSummary(
-        character=character,
-        behaviour=behaviour,
-        episodes=episodes,
-        transitions=dataset.size,
-        seconds=seconds,
-        task_metric_name=cls.task_metric_name,
-        task_metric_mean=float(np.mean(metrics)),
-        falls=falls,
-    )
-    return dataset, summary
 
 
 def dataset_to_traces(dataset: OfflineDataset) -> ExpertTraces:
