@@ -179,7 +179,8 @@ def _pictures(result: _Record, eval_dir: Path) -> list[Path]:
 
 def build(run_dir: Path) -> str:
     """The page. Every figure is type-checked before it is formatted and every text from the
-    run directory is HTML-escaped (docs/evaluation.md, "The report")."""
+    run directory is HTML-escaped (docs/evaluation.md, "The report"). The files' fields are
+    read in one fixed order, so a run with several bad fields always names the same one."""
     summary = _Record(str(run_dir / rundir.SUMMARY), rundir.read_summary(run_dir))
     config = rundir.read_config_text(run_dir)
     eval_dir = run_dir / rundir.EVAL_DIR
@@ -189,11 +190,39 @@ def build(run_dir: Path) -> str:
     loaded = read_json(eval_path, follow=False)
     result = _Record(str(eval_path), loaded)
     skills = result.records("skills")
+    head, rows = _skills_table(summary, skills, eval_path.name)
+    facts = _facts(summary, result, skills)
+    failure_html = _failure_section(summary)
+    gif_html, plot_html = _gallery(_pictures(result, eval_dir))
+    env = summary.text_or_none("env")
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<title>npcskills report: {html.escape(run_dir.name)}</title>
+<style>{_STYLE}</style></head><body>
+<h1>{html.escape(run_dir.name)}</h1>
+<p class="sub">{html.escape(summary.text("algorithm"))} on {html.escape(str(env))}:
+{summary.integer("skills")} skills, epsilon {summary.number("epsilon"):g};
+evaluated over {result.integer("episodes")} episodes (seed {result.integer("seed")})</p>
+<section id="skills"><h2>Skills</h2>{_table(head, rows)}
+<ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>
+<section id="gifs"><h2>Every skill in motion</h2>{gif_html}</section>
+{failure_html}
+<section id="plots"><h2>Plots</h2>{plot_html}</section>
+<section id="config"><details><summary>Config</summary><pre>{html.escape(config)}</pre>
+</details></section>
+</body></html>
+"""
+
+
+def _skills_table(
+    summary: _Record, skills: list[_Record], eval_name: str
+) -> tuple[list[str], list[list[str]]]:
+    """The skills table's head and rows: training's KL and weight beside eval's figures."""
     kl = summary.numbers_or_none("kl_estimates")
     weights = summary.numbers_or_none("imitation_weights")
     if len(kl) < len(skills) or len(weights) < len(skills):
         raise UserError(f"{summary.where}: {len(kl)} KL estimates and {len(weights)} imitation "
-                        f"weights for the {len(skills)} skills of {eval_path.name}")
+                        f"weights for the {len(skills)} skills of {eval_name}")
     styles = [skill.numbers_by_name("style") for skill in skills]
     style = sorted(styles[0]) if styles else []
     rows = []
@@ -208,6 +237,11 @@ def build(run_dir: Path) -> str:
                 *(_num(values.get(f)) for f in style),
             ]
         )
+    return ["skill", "KL", "weight", "task", "imitation div.", *style], rows
+
+
+def _facts(summary: _Record, result: _Record, skills: list[_Record]) -> list[str]:
+    """The lines under the skills table, in page order."""
     expert = result.record("expert")
     sf = result.record("successor_feature_distance")
     facts = [
@@ -227,6 +261,18 @@ def build(run_dir: Path) -> str:
             f"baseline {b.text('algorithm')} ({b.data.get('run_id')}): successor-feature "
             f"distance {b.record('successor_feature_distance').number('mean_pairwise'):.3f}"
         )
+    facts += _training_facts(summary)
+    ident = result.number_or_none("skill_identifiability") if result.has(
+        "skill_identifiability") else None
+    if ident is not None and skills:
+        facts.append(f"skill identifiability in rollouts: {ident:.2f}"
+                     f" (chance {1 / len(skills):.2f})")
+    return facts
+
+
+def _training_facts(summary: _Record) -> list[str]:
+    """What summary.json says of the constraints and of the policies' selection."""
+    facts = []
     met = summary.flag_or_none("constraints_met") if summary.has("constraints_met") else None
     if met is not None:
         within = summary.items("kl_within_eps", (bool,), "true or false")
@@ -243,39 +289,19 @@ def build(run_dir: Path) -> str:
             "and skill, from seeds no evaluation draws): policy steps "
             + ", ".join(str(s) for s in steps)
         )
-    ident = result.number_or_none("skill_identifiability") if result.has(
-        "skill_identifiability") else None
-    if ident is not None and skills:
-        facts.append(f"skill identifiability in rollouts: {ident:.2f}"
-                     f" (chance {1 / len(skills):.2f})")
-    failure_html = _failure_section(summary)
-    pictures = _pictures(result, eval_dir)
+    return facts
+
+
+def _gallery(pictures: list[Path]) -> tuple[str, str]:
+    """The GIFs' and the plots' HTML; the side-by-side ``skills.gif`` first, at its size."""
     gifs = [p for p in pictures if p.suffix == ".gif"]
     plots = [p for p in pictures if p.suffix == ".png"]
     gif_html = "".join(
         _image(g, g.stem.replace("_", " "), wide=g.name == "skills.gif")
-        for g in sorted(gifs, key=lambda g: g.name != "skills.gif")  # the side by side first
+        for g in sorted(gifs, key=lambda g: g.name != "skills.gif")
     )
     plot_html = "".join(_image(p, _CAPTIONS.get(p.name, p.name)) for p in plots)
-    head = ["skill", "KL", "weight", "task", "imitation div.", *style]
-    env = summary.text_or_none("env")
-    return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<title>npcskills report: {html.escape(run_dir.name)}</title>
-<style>{_STYLE}</style></head><body>
-<h1>{html.escape(run_dir.name)}</h1>
-<p class="sub">{html.escape(summary.text("algorithm"))} on {html.escape(str(env))}:
-{summary.integer("skills")} skills, epsilon {summary.number("epsilon"):g};
-evaluated over {result.integer("episodes")} episodes (seed {result.integer("seed")})</p>
-<section id="skills"><h2>Skills</h2>{_table(head, rows)}
-<ul>{"".join(f"<li>{html.escape(f)}</li>" for f in facts)}</ul></section>
-<section id="gifs"><h2>Every skill in motion</h2>{gif_html}</section>
-{failure_html}
-<section id="plots"><h2>Plots</h2>{plot_html}</section>
-<section id="config"><details><summary>Config</summary><pre>{html.escape(config)}</pre>
-</details></section>
-</body></html>
-"""
+    return gif_html, plot_html
 
 
 def write_report(run_dir: Path) -> Path:
