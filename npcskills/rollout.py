@@ -79,46 +79,71 @@ def run_episodes(
         obs = np.stack(
             [env.reset(seed=episode_seeds(seed, i, stream)[0])[0] for i, env in enumerate(pool)]
         )
-        states: list[list[NDArray[np.float32]]] = [[o] for o in obs]
-        acts: list[list[NDArray[np.float32]]] = [[] for _ in pool]
-        frames: list[list[NDArray[np.uint8]]] = [[] for _ in pool]
-        infos: list[dict[str, Any]] = [{} for _ in pool]
-        fell = [False] * episodes
+        tracks = _Tracks.start(obs)
         live = list(range(episodes))
         step = 0
         while live:
             if render and step % frame_every == 0:
-                for i in live:
-                    if max_frames is None or len(frames[i]) < max_frames:
-                        frames[i].append(np.asarray(pool[i].render(), dtype=np.uint8))
-            batch = np.stack([states[i][-1] for i in live]).astype(np.float32)
+                tracks.keep_frames(pool, live, max_frames)
+            batch = np.stack([tracks.states[i][-1] for i in live]).astype(np.float32)
             actions = np.asarray(act(batch, live), dtype=np.float32)
-            still: list[int] = []
-            for row, i in enumerate(live):
-                next_obs, _, terminated, truncated, info = pool[i].step(actions[row])
-                states[i].append(next_obs)
-                acts[i].append(actions[row])
-                infos[i] = info
-                if terminated or truncated:
-                    fell[i] = bool(terminated)
-                else:
-                    still.append(i)
-            live = still
+            live = tracks.step(pool, live, actions)
             step += 1
-        return [
-            Episode(
-                observations=np.stack(states[i]),
-                actions=np.stack(acts[i]),
-                task_metric=float(infos[i]["task_metric"]),
-                fell=fell[i],
-                info=infos[i],
-                frames=frames[i],
-            )
-            for i in range(episodes)
-        ]
+        return tracks.episodes()
     finally:
         for env in pool:
             env.close()
+
+
+@dataclass
+class _Tracks:
+    """What each episode of one :func:`run_episodes` call has visited so far (index i: the
+    i-th episode)."""
+
+    states: list[list[NDArray[np.float32]]]  # per episode, (D,) each, the reset state first
+    acts: list[list[NDArray[np.float32]]]  # per episode, (A,) each
+    frames: list[list[NDArray[np.uint8]]]  # per episode, (H, W, 3) each
+    infos: list[dict[str, Any]]  # per episode, the last step's info
+    fell: list[bool]
+
+    @classmethod
+    def start(cls, obs: NDArray[np.float32]) -> _Tracks:
+        """From the reset states ``obs`` (B, D)."""
+        n = len(obs)
+        return cls([[o] for o in obs], [[] for _ in range(n)], [[] for _ in range(n)],
+                   [{} for _ in range(n)], [False] * n)
+
+    def keep_frames(self, pool: list[Any], live: list[int], max_frames: int | None) -> None:
+        for i in live:
+            if max_frames is None or len(self.frames[i]) < max_frames:
+                self.frames[i].append(np.asarray(pool[i].render(), dtype=np.uint8))
+
+    def step(self, pool: list[Any], live: list[int], actions: NDArray[np.float32]) -> list[int]:
+        """Step each running episode by its row of ``actions`` (B, A); the ones still running."""
+        still: list[int] = []
+        for row, i in enumerate(live):
+            next_obs, _, terminated, truncated, info = pool[i].step(actions[row])
+            self.states[i].append(next_obs)
+            self.acts[i].append(actions[row])
+            self.infos[i] = info
+            if terminated or truncated:
+                self.fell[i] = bool(terminated)
+            else:
+                still.append(i)
+        return still
+
+    def episodes(self) -> list[Episode]:
+        return [
+            Episode(
+                observations=np.stack(self.states[i]),
+                actions=np.stack(self.acts[i]),
+                task_metric=float(self.infos[i]["task_metric"]),
+                fell=self.fell[i],
+                info=self.infos[i],
+                frames=self.frames[i],
+            )
+            for i in range(len(self.states))
+        ]
 
 
 def _controller(

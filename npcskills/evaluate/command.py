@@ -59,6 +59,22 @@ def draw(
     run: CompletedRun, rollouts: list[list[Episode]], out: Path, seed: int, blocked: bool
 ) -> list[str]:
     """Every picture of the evaluation; returns the file names written under ``out``."""
+    written = _skill_gifs(run, out, seed)
+    if run.character == "runner":
+        written += _runner_paths(run, rollouts, out, seed, blocked)
+    else:
+        written += _style_series(run, rollouts, out)
+    if pictures.training_curves(
+        run.metrics(), run.summary["epsilon"], out / "training_curves.png"
+    ):
+        written.append("training_curves.png")
+    pictures.ratio_split(run.ratios().log_eta, out / "ratio_split.png")
+    written.append("ratio_split.png")
+    return written
+
+
+def _skill_gifs(run: CompletedRun, out: Path, seed: int) -> list[str]:
+    """One rendered episode per skill: a GIF each, and all of them side by side."""
     cls = character_class(run.simulator)
     written: list[str] = []
     every = max(1, round(1.0 / (cls.control_dt * pictures.GIF_FPS)))
@@ -83,53 +99,58 @@ def draw(
     atomic_write_bytes(out / "skills.gif",
                        pictures.gif_bytes(pictures.side_by_side(clips, labels), keep_size=True))
     written.append("skills.gif")
-    names = run.policies.observation_names
-    if run.character == "runner":
-        traces = run.traces
-        if {"x", "y"} <= set(traces.feature_names):
-            xy = traces.columns(["x", "y"])
-            expert = [xy[traces.episode_ids == i] for i in np.unique(traces.episode_ids)]
-        else:
-            expert = []
-        ix, iy = names.index("x"), names.index("y")
-        paths = [[e.observations[:, [ix, iy]] for e in eps] for eps in rollouts]
-        pictures.runner_trajectories(expert, paths, out / "trajectories.png")
-        written.append("trajectories.png")
-        if blocked:
-            kwargs = {
-                "blocked": True,
-                "blocker_position": BLOCKER_POSITIONS[1],
-                "blocker_radius": BLOCKER_RADII[1],
-            }
-            blocked_paths = [
-                [
-                    e.observations[:, [ix, iy]]
-                    for e in run_episodes(run.simulator, skill_policy(run, z), 3, seed, kwargs)
-                ]
-                for z in range(run.skills)
-            ]
-            obstacles = RunnerEnv(**kwargs).obstacles  # type: ignore[arg-type]
-            pictures.runner_trajectories(
-                expert,
-                blocked_paths,
-                out / "trajectories_blocked.png",
-                obstacles,
-                "runner with a blocker on the straight line",
-            )
-            written.append("trajectories_blocked.png")
-    else:
-        features = [f for f in cls.style_features if f in names]
-        cols = [names.index(f) for f in features]
-        series = [[e.observations[:, cols] for e in eps] for eps in rollouts]
-        pictures.style_time_series(series, features, cls.control_dt, out / "style_series.png")
-        written.append("style_series.png")
-    if pictures.training_curves(
-        run.metrics(), run.summary["epsilon"], out / "training_curves.png"
-    ):
-        written.append("training_curves.png")
-    pictures.ratio_split(run.ratios().log_eta, out / "ratio_split.png")
-    written.append("ratio_split.png")
     return written
+
+
+def _runner_paths(
+    run: CompletedRun, rollouts: list[list[Episode]], out: Path, seed: int, blocked: bool
+) -> list[str]:
+    """The runner's paths beside the expert's, and with ``blocked`` around a blocker."""
+    names = run.policies.observation_names
+    traces = run.traces
+    if {"x", "y"} <= set(traces.feature_names):
+        xy = traces.columns(["x", "y"])
+        expert = [xy[traces.episode_ids == i] for i in np.unique(traces.episode_ids)]
+    else:
+        expert = []
+    ix, iy = names.index("x"), names.index("y")
+    paths = [[e.observations[:, [ix, iy]] for e in eps] for eps in rollouts]
+    pictures.runner_trajectories(expert, paths, out / "trajectories.png")
+    written = ["trajectories.png"]
+    if blocked:
+        kwargs = {
+            "blocked": True,
+            "blocker_position": BLOCKER_POSITIONS[1],
+            "blocker_radius": BLOCKER_RADII[1],
+        }
+        blocked_paths = [
+            [
+                e.observations[:, [ix, iy]]
+                for e in run_episodes(run.simulator, skill_policy(run, z), 3, seed, kwargs)
+            ]
+            for z in range(run.skills)
+        ]
+        obstacles = RunnerEnv(**kwargs).obstacles  # type: ignore[arg-type]
+        pictures.runner_trajectories(
+            expert,
+            blocked_paths,
+            out / "trajectories_blocked.png",
+            obstacles,
+            "runner with a blocker on the straight line",
+        )
+        written.append("trajectories_blocked.png")
+    return written
+
+
+def _style_series(run: CompletedRun, rollouts: list[list[Episode]], out: Path) -> list[str]:
+    """Another character's style features over time, per skill."""
+    cls = character_class(run.simulator)
+    names = run.policies.observation_names
+    features = [f for f in cls.style_features if f in names]
+    cols = [names.index(f) for f in features]
+    series = [[e.observations[:, cols] for e in eps] for eps in rollouts]
+    pictures.style_time_series(series, features, cls.control_dt, out / "style_series.png")
+    return ["style_series.png"]
 
 
 def _row(result: dict[str, Any], z: int, style: list[str]) -> list[str]:
