@@ -118,6 +118,30 @@ def terminal_diagnostics(
         if skills_have_own_ratios
         else None
     )
+    warnings = _share_warnings(uniform, expert, skills, k)
+    discriminator = _discriminator_check(
+        rows.pre_terminal, observations, observation_names, trace_states, trace_names,
+        reward_rows, reward_expert_states,
+    )
+    if not discriminator["sees_failure"]:
+        warnings.append(_blind_discriminator_warning(discriminator, expert_features, k))
+    result.update(
+        uniform=uniform,
+        expert=expert,
+        skills=skills,
+        discriminator=discriminator,
+        warnings=warnings,
+    )
+    return result
+
+
+def _share_warnings(
+    uniform: dict[str, float],
+    expert: list[dict[str, float]],
+    skills: list[dict[str, float]] | None,
+    k: int,
+) -> list[str]:
+    """A line for each weight share over SHARE_WARNING times the rows' own share."""
     warnings = []
     for who, figures in [("expert ratios" + (f" (member {i})" if len(expert) > 1 else ""), f)
                          for i, f in enumerate(expert)] + [
@@ -129,37 +153,49 @@ def terminal_diagnostics(
                     f"{who} put {figures[key]:.1%} of their weight on {label} "
                     f"({uniform[key]:.1%} of the rows): the weighting rewards failure"
                 )
-    pre_reward = float(reward_rows[rows.pre_terminal].mean())
+    return warnings
+
+
+def _discriminator_check(
+    pre_terminal: NDArray[np.bool_],
+    observations: NDArray[np.float32],
+    observation_names: tuple[str, ...],
+    trace_states: NDArray[np.float32],
+    trace_names: tuple[str, ...],
+    reward_rows: NDArray[np.float32],
+    reward_expert_states: NDArray[np.float32],
+) -> dict[str, Any]:
+    """Does R_E rate the rows before a terminal below the expert's states, and which of the
+    features both files carry tell those rows from the traces best."""
+    pre_reward = float(reward_rows[pre_terminal].mean())
     expert_reward = float(reward_expert_states.mean())
-    sees = pre_reward < expert_reward
     usable = [name for name in trace_names if name in observation_names]
     cols = [observation_names.index(name) for name in usable]
     trace_cols = [trace_names.index(name) for name in usable]
     ranked = separating_features(
-        tuple(usable), observations[rows.pre_terminal][:, cols], trace_states[:, trace_cols]
+        tuple(usable), observations[pre_terminal][:, cols], trace_states[:, trace_cols]
     )[:TOP_FEATURES]
-    if not sees:
-        best = ", ".join(
-            f"{r['feature']} ({r['separation']:.1f})" for r in ranked
-            if r["feature"] not in expert_features
-        ) or "none beyond the expert features"
-        warnings.append(
-            f"the state discriminator rates the last {k} rows before a terminal as expert-like "
-            f"as the expert's own states (mean R_E {pre_reward:+.2f} against "
-            f"{expert_reward:+.2f}): "
-            f"the expert features {list(expert_features)} cannot see the failure; features that "
-            f"separate those rows from the traces (standardised difference): {best}"
-        )
-    result.update(
-        uniform=uniform,
-        expert=expert,
-        skills=skills,
-        discriminator={
-            "pre_terminal_reward": pre_reward,
-            "expert_states_reward": expert_reward,
-            "sees_failure": sees,
-            "separating_features": ranked,
-        },
-        warnings=warnings,
+    return {
+        "pre_terminal_reward": pre_reward,
+        "expert_states_reward": expert_reward,
+        "sees_failure": pre_reward < expert_reward,
+        "separating_features": ranked,
+    }
+
+
+def _blind_discriminator_warning(
+    discriminator: dict[str, Any], expert_features: tuple[str, ...], k: int
+) -> str:
+    pre_reward = discriminator["pre_terminal_reward"]
+    expert_reward = discriminator["expert_states_reward"]
+    best = ", ".join(
+        f"{r['feature']} ({r['separation']:.1f})" for r in discriminator["separating_features"]
+        if r["feature"] not in expert_features
+    ) or "none beyond the expert features"
+    return (
+        f"the state discriminator rates the last {k} rows before a terminal as expert-like "
+        f"as the expert's own states (mean R_E {pre_reward:+.2f} against "
+        f"{expert_reward:+.2f}): "
+        f"the expert features {list(expert_features)} cannot see the failure; features that "
+        f"separate those rows from the traces (standardised difference): {best}"
     )
-    return result
