@@ -139,19 +139,7 @@ def _features_of(
 def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> PreparedData:
     """Load (or collect) the data and check it against the config; ``log`` gets notes."""
     check_data_paths(config)
-    data = config.data
-    if data.dataset is not None:
-        dataset_path = Path(data.dataset)
-    else:
-        dataset_path = _cached_collection(
-            config, data.behaviour, data.episodes, data.seed, False, log, progress
-        )
-    if data.traces is not None:
-        traces_path = Path(data.traces)
-    else:
-        traces_path = _cached_collection(
-            config, "expert", data.expert_episodes, data.expert_seed, True, log, progress
-        )
+    dataset_path, traces_path = _data_paths(config, log, progress)
     dataset = OfflineDataset.load(dataset_path)
     traces = ExpertTraces.load(traces_path)
     meta = dataset.metadata
@@ -164,46 +152,12 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
     warnings: list[str] = []
     traces, unknown = traces.matched_to(names, str(traces_path))
     if unknown:
-        shown = ", ".join(unknown[:SHOWN_NAMES]) + (
-            f" and {len(unknown) - SHOWN_NAMES} more" if len(unknown) > SHOWN_NAMES else "")
-        which = f"column {unknown[0]} is not a feature" if len(unknown) == 1 else (
-            f"columns {shown} are not features"
-        )
-        warnings.append(
-            f"{traces_path}: {which} of the dataset {dataset_path.name}; left out"
-        )
+        warnings.append(_unknown_columns_warning(unknown, traces_path, dataset_path))
     check_rates(traces, traces_path, meta.control_dt, dataset_path)
-    expert_features = tuple(
-        traces.feature_names if config.features.expert is None else config.features.expert
-    )
-    for name in expert_features:
-        if name not in traces.feature_names:
-            raise UserError(
-                f"'features.expert': '{name}' is not in the expert traces {traces_path.name} "
-                f"(they carry: {', '.join(traces.feature_names)})"
-            )
-    unused = [n for n in traces.feature_names if n not in expert_features]
-    if unused:
-        log.append(
-            f"data: trace features not used by features.expert: {', '.join(unused)} "
-            f"(features.expert: {', '.join(expert_features)})"
-        )
-    rows = dataset.size
-    if config.optimiser.batch_size >= rows:
-        warnings.append(
-            f"optimiser.batch_size {config.optimiser.batch_size} >= the dataset's {rows} "
-            "transitions: every value and policy step uses the whole dataset (the "
-            "discriminator draws "
-            f"{config.optimiser.batch_size} rows with replacement)"
-        )
-    diversity_features = tuple(names if config.features.diversity is None
-                               else config.features.diversity)
-    for name in diversity_features:
-        if name not in names:
-            raise UserError(
-                f"'features.diversity': '{name}' is not a feature of the dataset "
-                f"{dataset_path.name} (it has: {', '.join(names)})"
-            )
+    expert_features = _expert_features(config, traces, traces_path, log)
+    if config.optimiser.batch_size >= dataset.size:
+        warnings.append(_whole_data_warning(config.optimiser.batch_size, dataset.size))
+    diversity_features = _diversity_features(config, names, dataset_path)
     index = {n: i for i, n in enumerate(names)}
     expert_columns = np.array([index[n] for n in expert_features], dtype=np.int64)
     diversity_columns = np.array([index[n] for n in diversity_features], dtype=np.int64)
@@ -232,6 +186,81 @@ def prepare(config: TrainConfig, log: list[str], progress: bool = False) -> Prep
         policy_features=policy_features,
         history=config.features.history,
     )
+
+
+def _data_paths(config: TrainConfig, log: list[str], progress: bool) -> tuple[Path, Path]:
+    """The dataset's and the traces' files: the config's, or collected (and cached)."""
+    data = config.data
+    if data.dataset is not None:
+        dataset_path = Path(data.dataset)
+    else:
+        dataset_path = _cached_collection(
+            config, data.behaviour, data.episodes, data.seed, False, log, progress
+        )
+    if data.traces is not None:
+        traces_path = Path(data.traces)
+    else:
+        traces_path = _cached_collection(
+            config, "expert", data.expert_episodes, data.expert_seed, True, log, progress
+        )
+    return dataset_path, traces_path
+
+
+def _unknown_columns_warning(unknown: list[str], traces_path: Path, dataset_path: Path) -> str:
+    """The traces' columns the dataset lacks, at most SHOWN_NAMES of them by name."""
+    shown = ", ".join(unknown[:SHOWN_NAMES]) + (
+        f" and {len(unknown) - SHOWN_NAMES} more" if len(unknown) > SHOWN_NAMES else "")
+    which = f"column {unknown[0]} is not a feature" if len(unknown) == 1 else (
+        f"columns {shown} are not features"
+    )
+    return f"{traces_path}: {which} of the dataset {dataset_path.name}; left out"
+
+
+def _whole_data_warning(batch_size: int, rows: int) -> str:
+    return (
+        f"optimiser.batch_size {batch_size} >= the dataset's {rows} "
+        "transitions: every value and policy step uses the whole dataset (the "
+        "discriminator draws "
+        f"{batch_size} rows with replacement)"
+    )
+
+
+def _expert_features(
+    config: TrainConfig, traces: ExpertTraces, traces_path: Path, log: list[str]
+) -> tuple[str, ...]:
+    """``features.expert`` (every trace feature when null), each checked against the traces;
+    ``log`` names the trace features left unused."""
+    expert_features = tuple(
+        traces.feature_names if config.features.expert is None else config.features.expert
+    )
+    for name in expert_features:
+        if name not in traces.feature_names:
+            raise UserError(
+                f"'features.expert': '{name}' is not in the expert traces {traces_path.name} "
+                f"(they carry: {', '.join(traces.feature_names)})"
+            )
+    unused = [n for n in traces.feature_names if n not in expert_features]
+    if unused:
+        log.append(
+            f"data: trace features not used by features.expert: {', '.join(unused)} "
+            f"(features.expert: {', '.join(expert_features)})"
+        )
+    return expert_features
+
+
+def _diversity_features(
+    config: TrainConfig, names: tuple[str, ...], dataset_path: Path
+) -> tuple[str, ...]:
+    """``features.diversity`` (every observation feature when null), each checked."""
+    diversity_features = tuple(names if config.features.diversity is None
+                               else config.features.diversity)
+    for name in diversity_features:
+        if name not in names:
+            raise UserError(
+                f"'features.diversity': '{name}' is not a feature of the dataset "
+                f"{dataset_path.name} (it has: {', '.join(names)})"
+            )
+    return diversity_features
 
 
 RATE_TOLERANCE = 0.01
