@@ -37,6 +37,7 @@ import math
 import os
 import pickle
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -228,81 +229,117 @@ class SavedPolicies:
 
     @classmethod
     def from_payload(cls, where: Path, payload: Any) -> SavedPolicies:
-        if not isinstance(payload, dict):
-            raise UserError(f"{where}: not a policies file")
-        if "run_format" not in payload:
-            raise UserError(
-                f"{where}: made by an earlier npcskills (before run format {RUN_FORMAT}, which "
-                "saves the export's parity sample); train the run again"
-            )
-        if payload["run_format"] != RUN_FORMAT:
-            raise UserError(
-                f"{where}: run format {payload['run_format']!r}; this npcskills reads "
-                f"{RUN_FORMAT}"
-            )
-        keys = ("policies", "hidden", "skills", "obs_mean", "obs_std", "action_low",
-                "action_high", "observation_names", "action_names", "control_dt", "env",
-                "env_id", "algorithm", "epsilon", "kl_estimates", "data_sha256",
-                "parity_observations", "data_low", "data_high")
-        missing = [k for k in keys if k not in payload]
-        if missing:
-            raise UserError(f"{where}: missing {', '.join(missing)}")
-
-        def checked(key: str, ok: Any, expected: str) -> Any:
-            value = payload[key]
-            if not ok(value):
-                shown = type(value).__name__ if isinstance(value, torch.Tensor) else repr(value)
-                raise UserError(f"{where}: '{key}' is {shown[:60]}, expected {expected}")
-            return value
-
-        def number(v: Any) -> bool:
-            return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-        def count(v: Any) -> bool:
-            return isinstance(v, int) and not isinstance(v, bool) and v >= 1
-
-        def text(v: Any) -> bool:
-            return isinstance(v, str)
-
-        def texts(v: Any) -> bool:
-            return isinstance(v, (list, tuple)) and all(isinstance(n, str) for n in v)
-
-        def arr(key: str) -> NDArray[np.float32]:
-            tensor = checked(key, lambda v: isinstance(v, torch.Tensor), "a tensor")
-            return np.array(tensor.numpy(), dtype=np.float32)
-
-        weights = checked("policies", lambda v: isinstance(v, dict) and all(
-            isinstance(k, str) and isinstance(t, torch.Tensor) for k, t in v.items()
-        ), "a dict of tensors")
+        _check_policies_format(where, payload)
+        fields = _PayloadFields(where, payload)
+        weights = fields.checked("policies", _is_tensor_dict, "a dict of tensors")
         return cls(
-            skills=checked("skills", count, "a count"),
-            hidden=tuple(checked("hidden", lambda v: isinstance(v, (list, tuple)) and all(
-                count(h) for h in v), "a list of layer sizes")),
+            skills=fields.checked("skills", _is_count, "a count"),
+            hidden=tuple(fields.checked("hidden", _is_layer_sizes, "a list of layer sizes")),
             state_dict={k: v.detach().cpu() for k, v in weights.items()},
-            obs_mean=arr("obs_mean"),
-            obs_std=arr("obs_std"),
-            action_low=arr("action_low"),
-            action_high=arr("action_high"),
-            observation_names=tuple(checked("observation_names", texts, "a list of names")),
-            action_names=tuple(checked("action_names", texts, "a list of names")),
-            control_dt=float(checked("control_dt", number, "a number")),
-            env=checked("env", lambda v: v is None or text(v), "a name or None"),
-            env_id=checked("env_id", lambda v: v is None or text(v), "an id or None"),
-            algorithm=checked("algorithm", text, "a name"),
-            epsilon=float(checked("epsilon", number, "a number")),
-            kl_estimates=tuple(float(v) for v in checked(
-                "kl_estimates", lambda v: isinstance(v, (list, tuple)) and all(
-                    number(x) for x in v), "a list of numbers")),
-            data_sha256=checked("data_sha256", text, "a sha256"),
-            parity_observations=arr("parity_observations"),
-            data_low=arr("data_low"),
-            data_high=arr("data_high"),
+            obs_mean=fields.array("obs_mean"),
+            obs_std=fields.array("obs_std"),
+            action_low=fields.array("action_low"),
+            action_high=fields.array("action_high"),
+            observation_names=tuple(fields.checked("observation_names", _is_texts,
+                                                   "a list of names")),
+            action_names=tuple(fields.checked("action_names", _is_texts, "a list of names")),
+            control_dt=float(fields.checked("control_dt", _is_number, "a number")),
+            env=fields.checked("env", _is_text_or_none, "a name or None"),
+            env_id=fields.checked("env_id", _is_text_or_none, "an id or None"),
+            algorithm=fields.checked("algorithm", _is_text, "a name"),
+            epsilon=float(fields.checked("epsilon", _is_number, "a number")),
+            kl_estimates=tuple(float(v) for v in fields.checked(
+                "kl_estimates", _is_numbers, "a list of numbers")),
+            data_sha256=fields.checked("data_sha256", _is_text, "a sha256"),
+            parity_observations=fields.array("parity_observations"),
+            data_low=fields.array("data_low"),
+            data_high=fields.array("data_high"),
             # absent in runs from before policy_features and history: every feature, 1
-            policy_features=tuple(checked("policy_features", texts, "a list of names"))
+            policy_features=tuple(fields.checked("policy_features", _is_texts, "a list of names"))
             if "policy_features" in payload else (),
-            history=checked("history", count, "a count") if "history" in payload else 1,
+            history=fields.checked("history", _is_count, "a count") if "history" in payload else 1,
             where=str(where),
         )
+
+
+_POLICIES_KEYS = ("policies", "hidden", "skills", "obs_mean", "obs_std", "action_low",
+                  "action_high", "observation_names", "action_names", "control_dt", "env",
+                  "env_id", "algorithm", "epsilon", "kl_estimates", "data_sha256",
+                  "parity_observations", "data_low", "data_high")
+"""The keys every policies.pt of this run format holds (policy_features and history may be
+absent: runs from before them)."""
+
+
+def _check_policies_format(where: Path, payload: Any) -> None:
+    """A dict of this run format with every key of :data:`_POLICIES_KEYS`."""
+    if not isinstance(payload, dict):
+        raise UserError(f"{where}: not a policies file")
+    if "run_format" not in payload:
+        raise UserError(
+            f"{where}: made by an earlier npcskills (before run format {RUN_FORMAT}, which "
+            "saves the export's parity sample); train the run again"
+        )
+    if payload["run_format"] != RUN_FORMAT:
+        raise UserError(
+            f"{where}: run format {payload['run_format']!r}; this npcskills reads "
+            f"{RUN_FORMAT}"
+        )
+    missing = [k for k in _POLICIES_KEYS if k not in payload]
+    if missing:
+        raise UserError(f"{where}: missing {', '.join(missing)}")
+
+
+class _PayloadFields:
+    """The fields of a loaded policies.pt, each type-checked where it is read (one line
+    naming the file and the key when it is not what it should be)."""
+
+    def __init__(self, where: Path, payload: dict[str, Any]) -> None:
+        self.where, self.payload = where, payload
+
+    def checked(self, key: str, ok: Callable[[Any], bool], expected: str) -> Any:
+        value = self.payload[key]
+        if not ok(value):
+            shown = type(value).__name__ if isinstance(value, torch.Tensor) else repr(value)
+            raise UserError(f"{self.where}: '{key}' is {shown[:60]}, expected {expected}")
+        return value
+
+    def array(self, key: str) -> NDArray[np.float32]:
+        tensor = self.checked(key, lambda v: isinstance(v, torch.Tensor), "a tensor")
+        return np.array(tensor.numpy(), dtype=np.float32)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
+def _is_text(v: Any) -> bool:
+    return isinstance(v, str)
+
+
+def _is_text_or_none(v: Any) -> bool:
+    return v is None or _is_text(v)
+
+
+def _is_texts(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and all(isinstance(n, str) for n in v)
+
+
+def _is_numbers(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and all(_is_number(x) for x in v)
+
+
+def _is_layer_sizes(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and all(_is_count(h) for h in v)
+
+
+def _is_tensor_dict(v: Any) -> bool:
+    return isinstance(v, dict) and all(
+        isinstance(k, str) and isinstance(t, torch.Tensor) for k, t in v.items()
+    )
 
 
 def torch_load(path: Path) -> Any:
