@@ -325,50 +325,12 @@ def play(
     sim = EpisodeSim(character, render=True)
     axes = sim.steering.axes
     window = Window(pg, character, axes)
-    controls = Controls(pg, axes)
-    clock = pg.time.Clock()
-    limit = sim.env.spec.max_episode_steps if sim.env.spec else None
-    seconds = (limit or 0) * sim.unwrapped.control_dt
-    draw_every = max(1, math.ceil(1.0 / (sim.unwrapped.control_dt * DRAW_HZ)))
-    kept: list[LoggedEpisode] = []
-    states: list[np.ndarray] = []
-    discarded: list[int] = []
-    index, frame, closed = 0, 0, False
+    live = _LiveSession(sim, window, Controls(pg, axes), pg.time.Clock(), character, episodes,
+                        seed, realtime, before_step)
+    index = 0
     try:
-        while len(kept) < episodes and not closed:
-            rows = [sim.reset(seed, index)]
-            steps: list[tuple[float, ...]] = []
-            while True:
-                if before_step is not None:
-                    before_step(frame)
-                frame += 1
-                command, values = controls.poll()
-                if command == "close":
-                    closed = True
-                    break
-                if command == "discard":
-                    discarded.append(index)
-                    break
-                end = "finished" if command == "finish" and steps else None
-                if end is None:
-                    obs, end = sim.step(values)
-                    rows.append(obs)
-                    steps.append(values)
-                if end is not None or sim.steps % draw_every == 0:
-                    status = [
-                        f"{character}   episode {len(kept) + 1} of {episodes}   "
-                        f"kept {len(kept)}, discarded {len(discarded)}",
-                        f"time {sim.steps * sim.unwrapped.control_dt:5.2f} s of {seconds:.2f} s"
-                        f"   {sim.steering.status()}",
-                        "axes " + "  ".join(f"{a.name} {v:+.2f}" for a, v in zip(axes, values)),
-                    ]
-                    window.draw(sim.picture(), status)
-                if realtime:
-                    clock.tick(1.0 / sim.unwrapped.control_dt)
-                if end is not None:
-                    kept.append(LoggedEpisode(index, end, tuple(steps)))
-                    states.append(np.stack(rows))
-                    break
+        while len(live.kept) < episodes and not live.closed:
+            live.play_episode(index)
             index += 1
     finally:
         sim.close()
@@ -378,10 +340,79 @@ def play(
         seed,
         sim.unwrapped.control_dt,
         tuple(a.name for a in axes),
-        tuple(kept),
-        tuple(discarded),
+        tuple(live.kept),
+        tuple(live.discarded),
     )
-    return Session(states, log)
+    return Session(live.states, log)
+
+
+class _LiveSession:
+    """The episodes of one live session so far: kept (with their states), discarded, and
+    whether the window was closed; ``frame`` counts the events read, across episodes."""
+
+    def __init__(
+        self,
+        sim: EpisodeSim,
+        window: Window,
+        controls: Controls,
+        clock: Any,
+        character: str,
+        episodes: int,
+        seed: int,
+        realtime: bool,
+        before_step: Callable[[int], None] | None,
+    ) -> None:
+        self.sim, self.window, self.controls, self.clock = sim, window, controls, clock
+        self.character, self.episodes, self.seed = character, episodes, seed
+        self.realtime, self.before_step = realtime, before_step
+        limit = sim.env.spec.max_episode_steps if sim.env.spec else None
+        self.seconds = (limit or 0) * sim.unwrapped.control_dt
+        self.draw_every = max(1, math.ceil(1.0 / (sim.unwrapped.control_dt * DRAW_HZ)))
+        self.kept: list[LoggedEpisode] = []
+        self.states: list[np.ndarray] = []
+        self.discarded: list[int] = []
+        self.frame, self.closed = 0, False
+
+    def play_episode(self, index: int) -> None:
+        """Episode ``index`` until it ends, is kept early, discarded, or the window closes."""
+        sim = self.sim
+        rows = [sim.reset(self.seed, index)]
+        steps: list[tuple[float, ...]] = []
+        while True:
+            if self.before_step is not None:
+                self.before_step(self.frame)
+            self.frame += 1
+            command, values = self.controls.poll()
+            if command == "close":
+                self.closed = True
+                return
+            if command == "discard":
+                self.discarded.append(index)
+                return
+            end = "finished" if command == "finish" and steps else None
+            if end is None:
+                obs, end = sim.step(values)
+                rows.append(obs)
+                steps.append(values)
+            if end is not None or sim.steps % self.draw_every == 0:
+                self.window.draw(sim.picture(), self._status(values))
+            if self.realtime:
+                self.clock.tick(1.0 / sim.unwrapped.control_dt)
+            if end is not None:
+                self.kept.append(LoggedEpisode(index, end, tuple(steps)))
+                self.states.append(np.stack(rows))
+                return
+
+    def _status(self, values: tuple[float, ...]) -> list[str]:
+        """The lines under the picture: the counts, the clock and the axes."""
+        sim = self.sim
+        return [
+            f"{self.character}   episode {len(self.kept) + 1} of {self.episodes}   "
+            f"kept {len(self.kept)}, discarded {len(self.discarded)}",
+            f"time {sim.steps * sim.unwrapped.control_dt:5.2f} s of {self.seconds:.2f} s"
+            f"   {sim.steering.status()}",
+            "axes " + "  ".join(f"{a.name} {v:+.2f}" for a, v in zip(sim.steering.axes, values)),
+        ]
 
 
 def record(
