@@ -208,6 +208,21 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     if not len(held_o) or not len(held_e) or not len(fit_e):
         report.add("warning", "fit", "too few rows to hold any out; no discriminator fit")
         return
+    # Phase 0 of one expert, as doi and bc train it (smodice trains one per skill)
+    one = dataclasses.replace(config, algorithm="doi")
+    trainer = SkillTrainer(one, _fit_rows(data, fit_o, fit_e))
+    trainer.run(should_stop=lambda: trainer.progress().phase
+                not in ("discriminator", "expert_value"))
+    accuracy = _held_out_accuracy(trainer, data, held_o, held_e)
+    kl = trainer.offline_kl_to_expert()
+    seconds = time.perf_counter() - started
+    held_out_rows = {"offline": int(len(held_o)), "expert": int(len(held_e))}
+    _report_fit(report, config, accuracy, trainer.expert_accuracy, kl, seconds, held_out_rows)
+
+
+def _fit_rows(data: PreparedData, fit_o: np.ndarray, fit_e: np.ndarray) -> PreparedData:
+    """``data`` with only the fit rows of the dataset (``fit_o``) and the traces (``fit_e``)."""
+    ds = data.dataset
     fit_ds = dataclasses.replace(
         ds,
         **{k: getattr(ds, k)[fit_o] for k in ("observations", "actions", "next_observations",
@@ -218,30 +233,41 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
         observations=data.traces.observations[fit_e],
         episode_ids=data.traces.episode_ids[fit_e],
     )
-    fit_data = dataclasses.replace(
+    return dataclasses.replace(
         data, dataset=fit_ds, traces=fit_tr, expert_states=data.expert_states[fit_e]
     )
-    # Phase 0 of one expert, as doi and bc train it (smodice trains one per skill)
-    one = dataclasses.replace(config, algorithm="doi")
-    trainer = SkillTrainer(one, fit_data)
-    trainer.run(should_stop=lambda: trainer.progress().phase
-                not in ("discriminator", "expert_value"))
+
+
+def _held_out_accuracy(
+    trainer: SkillTrainer, data: PreparedData, held_o: np.ndarray, held_e: np.ndarray
+) -> float:
+    """The discriminator's balanced accuracy on the held-out expert and offline states."""
 
     def logits(states: np.ndarray) -> torch.Tensor:
         return trainer.expert_logits(torch.from_numpy(states))[0]  # [H]
 
     expert_held = data.expert_states[held_e]
-    offline_held = data.normalise(ds.observations[held_o])[:, data.expert_columns]
-    accuracy = float(
+    offline_held = data.normalise(data.dataset.observations[held_o])[:, data.expert_columns]
+    return float(
         ((logits(expert_held) > 0).float().mean() + (logits(offline_held) < 0).float().mean())
         / 2
     )
-    kl = trainer.offline_kl_to_expert()
-    seconds = time.perf_counter() - started
+
+
+def _report_fit(
+    report: Report,
+    config: TrainConfig,
+    accuracy: float,
+    fit_accuracy: float,
+    kl: float,
+    seconds: float,
+    held_out_rows: dict[str, int],
+) -> None:
+    """The fit's figures, and its two findings: coverage and the uniform weights' KL."""
     report.figures.update(
         expert_vs_offline_accuracy_held_out=accuracy,
-        expert_vs_offline_accuracy_fit=trainer.expert_accuracy,
-        held_out_rows={"offline": int(len(held_o)), "expert": int(len(held_e))},
+        expert_vs_offline_accuracy_fit=fit_accuracy,
+        held_out_rows=held_out_rows,
         offline_kl_to_expert=kl if math.isfinite(kl) else None,
         fit_seconds=round(seconds, 2),
         fit_steps={"discriminator": config.ratios.discriminator_steps,
@@ -257,7 +283,7 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
         "warning" if accuracy >= COVERAGE_ACCURACY else "ok",
         "fit",
         f"expert vs offline accuracy {accuracy:.3f} on held-out episodes "
-        f"({trainer.expert_accuracy:.3f} on the fit rows; "
+        f"({fit_accuracy:.3f} on the fit rows; "
         f"{config.ratios.discriminator_steps} discriminator and "
         f"{config.ratios.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
     )
