@@ -199,45 +199,12 @@ class OfflineDataset:
         for key, value in (("actions", act), ("next_observations", nxt)):
             if value.shape[0] != n:
                 raise UserError(f"{where}: field '{key}' has {value.shape[0]} rows, expected {n}")
-        low, high = np.array(meta.action_low), np.array(meta.action_high)
-        for start, stop in checks.row_blocks(n):
-            block = act[start:stop]
-            outside = (block < low - 1e-6) | (block > high + 1e-6)
-            if outside.any():
-                row, col = (int(i) for i in np.argwhere(outside)[0])
-                raise UserError(
-                    f"{where}: field 'actions' row {start + row} column "
-                    f"'{meta.action_names[col]}' = {block[row, col]:g} is outside "
-                    f"[{low[col]:g}, {high[col]:g}]"
-                )
+        _check_action_bounds(where, act, meta)
         terminals = checks.flag_vector(where, "terminals", arrays["terminals"], n)
         timeouts = checks.flag_vector(where, "timeouts", arrays["timeouts"], n)
         ends = terminals | timeouts
-        if "episode_ids" in arrays:
-            episode_ids = checks.episode_vector(where, "episode_ids", arrays["episode_ids"], n)
-            last_row = np.append(episode_ids[1:] != episode_ids[:-1], True)
-            early = ends & ~last_row
-            if early.any():
-                row = int(np.flatnonzero(early)[0])
-                raise UserError(
-                    f"{where}: row {row} ends an episode (terminal or timeout) but episode "
-                    f"{int(episode_ids[row])} continues after it"
-                )
-        else:
-            episode_ids = np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
-        same_episode = episode_ids[1:] == episode_ids[:-1]  # (N - 1,)
-        for start, stop in checks.row_blocks(n - 1):
-            apart = ~np.all(
-                np.abs(nxt[start:stop] - obs[start + 1 : stop + 1]) <= _CONTINUITY_ATOL, axis=1
-            )
-            jump = same_episode[start:stop] & apart
-            if jump.any():
-                row = start + int(np.flatnonzero(jump)[0])
-                raise UserError(
-                    f"{where}: row {row}: next_observations differs from row {row + 1}'s "
-                    "observations inside one episode (mark the episode end with terminals/"
-                    "timeouts or episode_ids)"
-                )
+        episode_ids = _episode_ids(where, arrays, ends, n)
+        _check_continuity(where, obs, nxt, episode_ids)
         return cls(obs, act, nxt, terminals, timeouts, episode_ids, meta)
 
     @classmethod
@@ -265,3 +232,59 @@ class OfflineDataset:
             write_npy_folder(path, arrays, self.metadata.to_json())
         else:
             write_npz(path, arrays, self.metadata.to_json())
+
+
+def _check_action_bounds(where: str, act: NDArray[np.float32], meta: DatasetMetadata) -> None:
+    """Every action inside [action_low, action_high] (1e-6 of slack), block by block."""
+    n = len(act)
+    low, high = np.array(meta.action_low), np.array(meta.action_high)
+    for start, stop in checks.row_blocks(n):
+        block = act[start:stop]
+        outside = (block < low - 1e-6) | (block > high + 1e-6)
+        if outside.any():
+            row, col = (int(i) for i in np.argwhere(outside)[0])
+            raise UserError(
+                f"{where}: field 'actions' row {start + row} column "
+                f"'{meta.action_names[col]}' = {block[row, col]:g} is outside "
+                f"[{low[col]:g}, {high[col]:g}]"
+            )
+
+
+def _episode_ids(
+    where: str, arrays: dict[str, Any], ends: NDArray[np.bool_], n: int
+) -> NDArray[np.int64]:
+    """The file's ``episode_ids``, checked against the episode ends, or counted from the
+    ends when the file has none."""
+    if "episode_ids" in arrays:
+        episode_ids = checks.episode_vector(where, "episode_ids", arrays["episode_ids"], n)
+        last_row = np.append(episode_ids[1:] != episode_ids[:-1], True)
+        early = ends & ~last_row
+        if early.any():
+            row = int(np.flatnonzero(early)[0])
+            raise UserError(
+                f"{where}: row {row} ends an episode (terminal or timeout) but episode "
+                f"{int(episode_ids[row])} continues after it"
+            )
+    else:
+        episode_ids = np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
+    return episode_ids
+
+
+def _check_continuity(
+    where: str, obs: NDArray[np.float32], nxt: NDArray[np.float32], episode_ids: NDArray[np.int64]
+) -> None:
+    """Inside an episode, each row's next_observations is the next row's observations."""
+    n = len(obs)
+    same_episode = episode_ids[1:] == episode_ids[:-1]  # (N - 1,)
+    for start, stop in checks.row_blocks(n - 1):
+        apart = ~np.all(
+            np.abs(nxt[start:stop] - obs[start + 1 : stop + 1]) <= _CONTINUITY_ATOL, axis=1
+        )
+        jump = same_episode[start:stop] & apart
+        if jump.any():
+            row = start + int(np.flatnonzero(jump)[0])
+            raise UserError(
+                f"{where}: row {row}: next_observations differs from row {row + 1}'s "
+                "observations inside one episode (mark the episode end with terminals/"
+                "timeouts or episode_ids)"
+            )
