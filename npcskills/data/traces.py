@@ -189,6 +189,29 @@ def _character_features(where: str, env: str) -> tuple[str, ...]:
 
 
 def _read_csv(path: Path) -> ExpertTraces:
+    numbered = _csv_rows(path)
+    if not numbered:
+        raise UserError(f"{path}: empty file (expected a header row of feature names)")
+    header_line, raw_header = numbered[0]
+    header = [cell.strip() for cell in raw_header]
+    special = _header_columns(path, header_line, header)
+    rows = numbered[1:]
+    values = _csv_values(path, header, rows)
+    episode_col, time_col = special[EPISODE_COLUMN], special[TIME_COLUMN]
+    feature_cols = [i for i in range(len(header)) if i not in (episode_col, time_col)]
+    ids = None if episode_col is None else values[:, episode_col]
+    meta: dict[str, Any] = {"env": None, "source": "csv"}
+    traces = ExpertTraces.from_arrays(
+        values[:, feature_cols], [header[i] for i in feature_cols], ids, meta, where=str(path)
+    )
+    if time_col is None:
+        return traces
+    dt = _time_step(path, values[:, time_col], traces.episode_ids, [line for line, _ in rows])
+    return dataclasses.replace(traces, metadata={**traces.metadata, "control_dt": dt})
+
+
+def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
+    """The file's non-blank rows, each with its line number (from 1)."""
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a .csv file of expert traces")
     problem = not_a_file(path)
@@ -199,15 +222,16 @@ def _read_csv(path: Path) -> ExpertTraces:
             text = f.read().decode("utf-8-sig")  # -sig: drops a byte-order mark
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read as UTF-8 text ({exc})") from None
-    numbered = [
+    return [
         (line, row)
         for line, row in enumerate(csv.reader(io.StringIO(text)), start=1)
         if any(cell.strip() for cell in row)  # blank lines carry nothing
     ]
-    if not numbered:
-        raise UserError(f"{path}: empty file (expected a header row of feature names)")
-    header_line, raw_header = numbered[0]
-    header = [cell.strip() for cell in raw_header]
+
+
+def _header_columns(path: Path, header_line: int, header: list[str]) -> dict[str, int | None]:
+    """The column of each RESERVED name (any case; None when absent), after refusing a
+    header that is not one: another separator, or a row of numbers."""
     if len(header) == 1:
         for sep, said in OTHER_SEPARATORS.items():
             if sep in header[0]:
@@ -227,7 +251,13 @@ def _read_csv(path: Path) -> ExpertTraces:
     for name in RESERVED:
         if lowered.count(name) > 1:
             raise UserError(f"{path}: line {header_line} names the column '{name}' twice")
-    rows = numbered[1:]
+    return special
+
+
+def _csv_values(
+    path: Path, header: list[str], rows: list[tuple[int, list[str]]]
+) -> NDArray[np.float64]:
+    """(rows, columns) of finite numbers; the first bad cell is named by line and column."""
     values = np.empty((len(rows), len(header)), dtype=np.float64)
     for i, (line, row) in enumerate(rows):
         if len(row) != len(header):
@@ -244,17 +274,7 @@ def _read_csv(path: Path) -> ExpertTraces:
         line = rows[int(bad_rows[0])][0]
         col = int(np.flatnonzero(~np.isfinite(values[bad_rows[0]]))[0])
         raise UserError(f"{path}: line {line} column '{header[col]}' is {values[bad_rows[0], col]}")
-    episode_col, time_col = special[EPISODE_COLUMN], special[TIME_COLUMN]
-    feature_cols = [i for i in range(len(header)) if i not in (episode_col, time_col)]
-    ids = None if episode_col is None else values[:, episode_col]
-    meta: dict[str, Any] = {"env": None, "source": "csv"}
-    traces = ExpertTraces.from_arrays(
-        values[:, feature_cols], [header[i] for i in feature_cols], ids, meta, where=str(path)
-    )
-    if time_col is None:
-        return traces
-    dt = _time_step(path, values[:, time_col], traces.episode_ids, [line for line, _ in rows])
-    return dataclasses.replace(traces, metadata={**traces.metadata, "control_dt": dt})
+    return values
 
 
 def _time_step(
