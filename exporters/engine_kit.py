@@ -608,21 +608,26 @@ func _initialize():
 """
 
 
-def _godot_doc(spec: KitSpec, stem: str, observe: list[str], timing: Timing) -> str:
+def _godot_sync_note(spec: KitSpec, timing: Timing) -> str:
+    """Whether the plugin's own Sync node will do, or why ``npc_sync.gd`` is needed."""
     ticks = int(timing.tick_hz)
     default = int(GODOT_DEFAULT_TICK_HZ)
     if ticks == default:
-        sync = (f"The plugin's own Sync node keeps {default} ticks per second (it sets "
+        return (f"The plugin's own Sync node keeps {default} ticks per second (it sets "
                 f"`speed_up * {default}`), so `npc_sync.gd` is optional here: setting the "
                 f"Sync node's Action Repeat to {timing.repeat} is enough.")
-    else:
-        sync = (f"{_rate(spec.control_hz)} Hz needs {ticks} ticks per second, not the default "
-                f"{default}: no whole action_repeat gives {_rate(spec.control_hz)} Hz at "
-                f"{default} ticks. The plugin's Sync node sets "
-                f"`Engine.physics_ticks_per_second = speed_up * {default}` when it starts "
-                f"(`sync.gd`, `_initialize`), over the project setting, so give the Sync node "
-                f"the script `npc_sync.gd` (it extends `sync.gd` and sets "
-                f"`speed_up * {ticks}` and action_repeat {timing.repeat} after it).")
+    return (f"{_rate(spec.control_hz)} Hz needs {ticks} ticks per second, not the default "
+            f"{default}: no whole action_repeat gives {_rate(spec.control_hz)} Hz at "
+            f"{default} ticks. The plugin's Sync node sets "
+            f"`Engine.physics_ticks_per_second = speed_up * {default}` when it starts "
+            f"(`sync.gd`, `_initialize`), over the project setting, so give the Sync node "
+            f"the script `npc_sync.gd` (it extends `sync.gd` and sets "
+            f"`speed_up * {ticks}` and action_repeat {timing.repeat} after it).")
+
+
+def _godot_doc(spec: KitSpec, stem: str, observe: list[str], timing: Timing) -> str:
+    ticks = int(timing.tick_hz)
+    sync = _godot_sync_note(spec, timing)
     exact = "" if timing.exact else (
         f"\n\nNo whole tick rate with an action_repeat up to {GODOT_MAX_ACTION_REPEAT} gives "
         f"exactly {_rate(spec.control_hz)} Hz: these settings give "
