@@ -219,6 +219,7 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     seconds = time.perf_counter() - started
     held_out_rows = {"offline": int(len(held_o)), "expert": int(len(held_e))}
     _report_fit(report, config, accuracy, trainer.expert_accuracy, kl, seconds, held_out_rows)
+    _singles_out(accuracy, data, trainer, fit_o, report)
 
 
 def _fit_rows(data: PreparedData, fit_o: np.ndarray, fit_e: np.ndarray) -> PreparedData:
@@ -288,7 +289,6 @@ def _report_fit(
         f"{config.ratios.discriminator_steps} discriminator and "
         f"{config.ratios.expert_value_steps} dual steps, {seconds:.1f} s): {verdict}",
     )
-    _singles_out(accuracy, data, trainer, fit_o, report)
     report.add(
         "ok" if math.isfinite(kl) else "warning",
         "kl",
