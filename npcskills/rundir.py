@@ -31,7 +31,6 @@ one line saying so.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import os
@@ -53,8 +52,8 @@ from npcskills.data.traces import ExpertTraces
 from npcskills.envs import env_id as make_env_id
 from npcskills.errors import UserError
 from npcskills.fileio import (
-    atomic_write_bytes,
     atomic_write_text,
+    atomic_write_with,
     file_sha256,
     not_a_file,
     open_appending,
@@ -685,10 +684,11 @@ class Checkpoint:
 
 
 def save_checkpoint(run_dir: Path, checkpoint: Checkpoint) -> None:
-    buffer = io.BytesIO()
-    torch.save({"trainer": checkpoint.trainer, "wall_seconds": checkpoint.wall_seconds,
-                "started": checkpoint.started}, buffer)
-    atomic_write_bytes(run_dir / CHECKPOINT, buffer.getvalue())
+    """Streamed into the temporary file: a buffer and its ``getvalue()`` held the checkpoint
+    twice in memory (two copies of the [Z, R] ratios, 400 MB at 10M rows)."""
+    payload = {"trainer": checkpoint.trainer, "wall_seconds": checkpoint.wall_seconds,
+               "started": checkpoint.started}
+    atomic_write_with(run_dir / CHECKPOINT, lambda f: torch.save(payload, f))
 
 
 def load_checkpoint(run_dir: Path) -> Checkpoint:
@@ -777,23 +777,21 @@ def write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
 
 
 def write_policies(run_dir: Path, policies: SavedPolicies) -> None:
-    buffer = io.BytesIO()
-    torch.save(policies.to_payload(), buffer)
-    atomic_write_bytes(run_dir / POLICIES, buffer.getvalue())
+    payload = policies.to_payload()
+    atomic_write_with(run_dir / POLICIES, lambda f: torch.save(payload, f))
 
 
 def write_ratios(run_dir: Path, ratios: Ratios) -> None:
-    buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        log_eta=ratios.log_eta,
-        log_eta_expert=ratios.log_eta_expert,
-        log_eta_absorbing=ratios.log_eta_absorbing,
-        log_eta_expert_absorbing=ratios.log_eta_expert_absorbing,
-        absorbing_count=np.int64(ratios.absorbing_count),
-        reward_expert=ratios.reward_expert,
-    )
-    atomic_write_bytes(run_dir / RATIOS, buffer.getvalue())
+    """Streamed into the temporary file, as the checkpoint (the [Z, R] ratios once)."""
+    arrays = {
+        "log_eta": ratios.log_eta,
+        "log_eta_expert": ratios.log_eta_expert,
+        "log_eta_absorbing": ratios.log_eta_absorbing,
+        "log_eta_expert_absorbing": ratios.log_eta_expert_absorbing,
+        "absorbing_count": np.int64(ratios.absorbing_count),
+        "reward_expert": ratios.reward_expert,
+    }
+    atomic_write_with(run_dir / RATIOS, lambda f: np.savez(f, **arrays))
 
 
 def write_summary(run_dir: Path, summary: dict[str, Any]) -> None:

@@ -41,6 +41,9 @@ from npcskills.train.trainer import SkillTrainer
 
 NEAR_CHANCE = 0.6
 """A held-out expert-vs-offline accuracy under this is near chance (0.5)."""
+NEAR_CHANCE_STEPS = 200
+"""The fewest discriminator steps whose near-chance accuracy is blamed on the features: a
+shorter fit (the tests' 20 steps) may simply not have learnt yet. The default is 500."""
 HOLDOUT_SHARE = 0.2
 """Share of the episodes (of the rows, for a single episode) the fit never sees."""
 LEVELS = ("error", "warning", "note", "ok")
@@ -219,7 +222,7 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     seconds = time.perf_counter() - started
     held_out_rows = {"offline": int(len(held_o)), "expert": int(len(held_e))}
     _report_fit(report, config, accuracy, trainer.expert_accuracy, kl, seconds, held_out_rows)
-    _singles_out(accuracy, data, trainer, fit_o, report)
+    _singles_out(accuracy, config.ratios.discriminator_steps, data, trainer, fit_o, report)
 
 
 def _fit_rows(data: PreparedData, fit_o: np.ndarray, fit_e: np.ndarray) -> PreparedData:
@@ -298,13 +301,16 @@ def _report_fit(
     )
 
 
-def _singles_out(accuracy: float, data: PreparedData, trainer: SkillTrainer,
+def _singles_out(accuracy: float, steps: int, data: PreparedData, trainer: SkillTrainer,
                  fit_rows: np.ndarray, report: Report) -> None:
     """Whether the expert features can single out the expert: the held-out accuracy against
-    chance, and the lift of the ratios on the episodes that look most like the traces
+    chance (judged after a fit of NEAR_CHANCE_STEPS discriminator steps or more; null
+    before), and the lift of the ratios on the episodes that look most like the traces
     (npcskills/train/singling.py)."""
-    report.figures["expert_vs_offline_near_chance"] = accuracy < NEAR_CHANCE
-    if accuracy < NEAR_CHANCE:
+    judged = steps >= NEAR_CHANCE_STEPS
+    near = judged and accuracy < NEAR_CHANCE
+    report.figures["expert_vs_offline_near_chance"] = near if judged else None
+    if near:
         report.add("warning", "fit", f"expert vs offline accuracy {accuracy:.3f} is near chance "
                    f"(0.5; under {NEAR_CHANCE}): the expert features barely tell the expert's "
                    "states from the offline data's. Try richer features.expert (more of what "

@@ -188,7 +188,14 @@ def phase1_reward(ctx: Context, state: TrainerState) -> Tensor:
     # weight w, so the KL dual (unit weight) takes the reward R_z / w. With unit weight
     # instead, the diversity term can never outweigh the KL to d_O and the skills collapse
     # onto one another (measured on the runner: skill accuracy 1/|Z| throughout).
-    return ((1 - w) * r_div + w * state.log_eta_expert[0]) / w
+    # ((1 - w) r_div + w log eta_E) / w in place, a skill's row at a time: the same float32
+    # operations in the same order (so the same bits) without three [Z, R] temporaries,
+    # 600 MB at 10M rows (benchmarks/big_data.py).
+    expert = state.log_eta_expert[0]  # [R]
+    r_div.mul_(1 - w)
+    for row, weight in zip(r_div, w):
+        row.add_(weight * expert)
+    return r_div.div_(w)
 
 
 def iteration_metrics(ctx: Context, state: TrainerState, phi: Tensor) -> dict[str, float]:

@@ -36,8 +36,8 @@ class Estimates:
     @torch.no_grad()
     def chunked(self, fn: Callable[[Tensor], Tensor], x: Tensor | Rows) -> Tensor:
         """fn over the rows of x in chunks, each written into one preallocated output along
-        its last dim (a list of parts and a cat would hold the result twice, and leave
-        thousands of chunk-sized blocks in the C heap: heap.py)."""
+        its last dim (a list of parts and a cat would hold the result twice), the heap's
+        free pages given back after every chunk (heap.py)."""
         out: Tensor | None = None
         start = 0
         for part in in_chunks(x, self.chunk):
@@ -46,8 +46,9 @@ class Estimates:
                 out = torch.empty(*y.shape[:-1], len(x), dtype=y.dtype)
             out[..., start : start + y.shape[-1]] = y
             start += y.shape[-1]
+            del y
+            release_free_memory()
         assert out is not None and start == len(x)
-        release_free_memory()
         return out
 
     def weights(self, log_eta: Tensor) -> Tensor:
@@ -104,6 +105,7 @@ class Estimates:
         them in order, or ``rows``): never [K, N, Z] at once."""
         for x in self.data.skill_in.chunks(self.chunk, rows):
             yield F.log_softmax(state.networks.skill_disc(x), dim=-1)
+            release_free_memory()  # the chunk's activations, freed: heap.py
 
     @torch.no_grad()
     def skill_accuracy(self, state: TrainerState, rows: Tensor | None = None) -> float:

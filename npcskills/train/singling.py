@@ -81,7 +81,9 @@ def singling(
     count = max(1, int(round(NEAREST_SHARE * len(episodes))))
     nearest = np.argsort(per_episode, kind="stable")[:count]
     in_nearest = np.isin(inverse, nearest)  # (N,)
-    eta = np.exp(np.asarray(log_eta_expert, dtype=np.float64) - np.max(log_eta_expert))
+    eta = np.array(log_eta_expert, dtype=np.float64)  # (N,), then in place (80 MB at 10M)
+    eta -= np.max(log_eta_expert)
+    np.exp(eta, out=eta)
     row_share = float(in_nearest.mean())
     weight_share = float(eta[in_nearest].sum() / eta.sum())
     return Singling(features, count, row_share, weight_share, weight_share / row_share)

@@ -133,8 +133,8 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
     """Each skill's weighted means of the diversity and the expert features (its style and
     its imitation), and the expert traces' own means."""
     eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
-    means = weighted_column_means(eta / eta.mean(axis=1, keepdims=True),
-                                  data.dataset.observations)  # [Z, D]
+    eta /= eta.mean(axis=1, keepdims=True)  # in place: a second [Z, N] is 200 MB at 10M rows
+    means = weighted_column_means(eta, data.dataset.observations)  # [Z, D]
 
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
