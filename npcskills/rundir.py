@@ -783,7 +783,7 @@ def write_policies(run_dir: Path, policies: SavedPolicies) -> None:
 
 def write_ratios(run_dir: Path, ratios: Ratios) -> None:
     """Streamed into the temporary file, as the checkpoint (the [Z, R] ratios once)."""
-    arrays = {
+    arrays: dict[str, Any] = {
         "log_eta": ratios.log_eta,
         "log_eta_expert": ratios.log_eta_expert,
         "log_eta_absorbing": ratios.log_eta_absorbing,
