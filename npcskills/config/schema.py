@@ -101,12 +101,13 @@ class LoopConfig:
     """Steps fitting the skill discriminator to a k-means partition of the diversity
     features before the loop (symmetry breaking; 0 starts from its random initialisation)."""
     outer_iterations: int = 18
-    """K, the most iterations of the alternating loop (fewer when it settles)."""
-    settle_iterations: int = 3
+    """K, the iterations of the alternating loop (fewer when loop.settle_iterations is set
+    and the loop settles)."""
+    settle_iterations: int = 0
     """Stop the loop early once, for this many iterations in a row, every skill's KL is
     within 1.1 epsilon and its ratios moved by less than 5% (total variation between
-    consecutive iterations); 0: always run ``outer_iterations`` (docs/training.md, "When
-    training stops")."""
+    consecutive iterations); 0 (the default): always run ``outer_iterations``
+    (docs/training.md, "When training stops", says why it is off)."""
     value_steps: int = 300
     """Phase 1 gradient steps per outer iteration (warm-started)."""
     skill_steps: int = 100
@@ -134,13 +135,13 @@ class ExtractionConfig:
     """Policy extraction: each skill's policy by behaviour cloning of its weighted data."""
 
     steps: int = 6000
-    """The most weighted behaviour-cloning gradient steps of the skill policies (fewer when
-    the held-out loss stops falling)."""
-    patience: int = 3
+    """The weighted behaviour-cloning gradient steps of the skill policies (fewer when
+    extraction.patience is set and the held-out loss stops falling)."""
+    patience: int = 0
     """Stop behaviour cloning once the weighted loss on held-out episodes (the skill
     discriminator's) has not fallen by 0.1% for this many checks in a row; the policies
-    then clone only the other episodes. 0: always run ``steps``, on every episode
-    (docs/training.md, "When training stops")."""
+    then clone only the other episodes. 0 (the default): always run ``steps``, on every
+    episode (docs/training.md, "When training stops", says why it is off)."""
     check_every: int = 250
     """Behaviour-cloning steps between two held-out checks."""
     weights: str = ROW
