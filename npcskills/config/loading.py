@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import types
 import typing
 from pathlib import Path
@@ -114,8 +115,16 @@ def _coerce(key: str, tp: Any, value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The resolved annotations of a config dataclass, once per class: resolving them is most
+    of the time a 10,000-trial sweep spends checking its trials' configs
+    (benchmarks/sweep_plan_speed.py)."""
+    return typing.get_type_hints(cls)
+
+
 def _from_dict(cls: type, raw: dict[str, Any], prefix: str = "") -> Any:
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, value in raw.items():
@@ -132,7 +141,7 @@ def _hint(key: str, names: list[str], prefix: str) -> str:
         return f" (did you mean '{prefix}{close[0]}'?)"
     if not prefix:
         for section in SECTIONS:
-            cls = typing.get_type_hints(TrainConfig)[section]
+            cls = _hints(TrainConfig)[section]
             if key in [f.name for f in dataclasses.fields(cls)]:
                 return f" (did you mean '{section}.{key}'?)"
     return ""

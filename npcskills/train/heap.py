@@ -11,10 +11,12 @@ threshold, 0.68 GB with a fixed one (docs/results/2026-12-15-big-data-heap.md).
 A fixed threshold kept that memory down but sent every block of 1 MiB or more to a fresh
 mmap, gradient steps included, which the kernel must zero and fault in: a third more CPU on
 every training (issue 26). Instead the passes write into preallocated outputs
-(``Estimates.chunked``, the Phase-1 reward), and :func:`release_free_memory` hands the
-heap's free pages back to the kernel after each pass (``malloc_trim(0)``, which since glibc
-2.8 releases free pages anywhere in the heap, not only at its top); the gradient steps keep
-the dynamic threshold and reuse their blocks from the heap.
+(``Estimates.chunked``, the Phase-1 reward, combined in place), and
+:func:`release_free_memory` hands the heap's free pages back to the kernel after every chunk
+of a pass (``malloc_trim(0)``, which since glibc 2.8 releases free pages anywhere in the
+heap, not only at its top); the gradient steps keep the dynamic threshold and reuse their
+blocks from the heap. At 10M rows: peak RssAnon 2.32 GB, against 2.97 GB trimming only after
+each pass (docs/results/2026-12-21-quickstart-and-memory.md).
 """
 
 from __future__ import annotations
