@@ -4,7 +4,6 @@ match onnxruntime's actions (max |diff| <= 1e-5) and pymunk's positions (within 
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import threading
@@ -18,10 +17,10 @@ import pytest
 from npcskills.exporters.onnx import export
 from numpy.typing import NDArray
 from test_training import write_config
+from test_web_server import WEB, serve_module
 
 from npcskills import envs
 
-WEB = Path(__file__).resolve().parents[1] / "demos" / "web"
 CHROMIUM = next(
     (
         p
@@ -47,14 +46,6 @@ RUNNER_CONTACT = 0.25 + 0.05  # m from a wall's centre line: the disc touches it
 SHOT = os.environ.get("NPCSKILLS_WEB_SHOT")  # where to save a screenshot of the page, if set
 
 
-def _serve_module() -> Any:
-    spec = importlib.util.spec_from_file_location("web_serve", WEB / "serve.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from npcskills.train.lifecycle import train
@@ -69,7 +60,7 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def page(bundle: Path) -> Iterator[Any]:
-    server = _serve_module().make_server(bundle)
+    server = serve_module().make_server(bundle)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:

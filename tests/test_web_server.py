@@ -15,7 +15,9 @@ import pytest
 WEB = Path(__file__).resolve().parents[1] / "demos" / "web"
 
 
-def _serve_module() -> Any:
+def serve_module() -> Any:
+    """demos/web/serve.py as a module (it is a script, not part of the package); test_web.py
+    uses it too."""
     spec = importlib.util.spec_from_file_location("web_serve", WEB / "serve.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -29,7 +31,7 @@ def server(tmp_path: Path) -> Iterator[int]:
     export.mkdir()
     (export / "manifest.json").write_text('{"secret": "the export"}\n')
     (tmp_path / "outside.txt").write_text("outside the export\n")
-    httpd = _serve_module().make_server(export)
+    httpd = serve_module().make_server(export)
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
     try:
