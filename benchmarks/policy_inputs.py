@@ -2,11 +2,12 @@
 
 The walker demo's data (collected and cached on first use) and its policy network (5 skills,
 [256, 256], batch 512), one torch thread; for each ``history`` the median over ``--repeats``
-blocks of ``--steps`` calls of ``SkillTrainer._policy_step`` (the gather of each minibatch's
+blocks of ``--steps`` calls of the policy phase's step (the gather of each minibatch's
 stacked rows included) and of the gather alone, beside ``history`` 1 in the same run. The
 gather never stacks the dataset: its memory is the minibatch's, ``Z x B x k x P`` floats.
 
     python benchmarks/policy_inputs.py [--histories 1 4 16] [--steps 50] [--repeats 5]
+        [--config demos/walker.yaml] [--set key=value ...]
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -42,36 +44,45 @@ def _median_ms(fn: Callable[[], object], steps: int, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main() -> None:
+def measure(config_path: Path, sets: list[str], history: int, steps: int,
+            repeats: int) -> dict[str, Any]:
+    """One row: the policy step's and the gather's median milliseconds at ``history``."""
+    config = load_config(config_path, [*sets, f"features.history={history}"])
+    trainer = SkillTrainer(config, prepare(config, []))
+    phase, state, data = trainer.phases["policy"], trainer.state, trainer.data
+    idx = trainer.context.sample.indices(config.skills, data.n)  # [Z, B]
+    phase.step(state)  # warm up
+    return {
+        "history": history,
+        "input_width": data.policy.width,
+        "policy_step_ms": round(_median_ms(partial(phase.step, state), steps, repeats), 3),
+        "gather_ms": round(_median_ms(partial(data.policy.of, idx), steps, repeats), 3),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--histories", type=int, nargs="+", default=[1, 4, 16])
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+    parser.add_argument("--config", type=Path, default=DEMO)
+    parser.add_argument("--set", dest="sets", action="append", default=[],
+                        metavar="KEY=VALUE", help="a config override, as train's --set")
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    rows = []
-    for k in args.histories:
-        config = load_config(DEMO, [f"history={k}"])
-        trainer = SkillTrainer(config, prepare(config, []))
-        idx = trainer._indices(config.skills, trainer.n)  # [Z, B]
-        trainer._policy_step()  # warm up
-        rows.append({
-            "history": k,
-            "input_width": trainer.policy_width,
-            "policy_step_ms": round(_median_ms(trainer._policy_step, args.steps,
-                                               args.repeats), 3),
-            "gather_ms": round(_median_ms(partial(trainer.policy_inputs, idx), args.steps,
-                                          args.repeats), 3),
-        })
+    rows = [measure(args.config, args.sets, k, args.steps, args.repeats)
+            for k in args.histories]
     base = next((r for r in rows if r["history"] == 1), rows[0])
     for row in rows:
         row["policy_step_vs_history_1"] = round(
             float(row["policy_step_ms"]) / float(base["policy_step_ms"]), 2
         )
-    print(json.dumps({
-        "demo": "walker", "skills": 5, "batch_size": 512, "rows": rows,
+    report: dict[str, object] = {
+        "config": args.config.name, "sets": args.sets, "rows": rows,
         "note": "medians; compare rows of one run only (a loaded machine moves every figure)",
-    }, indent=2))
+    }
+    print(json.dumps(report, indent=2))
+    return report
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from npcskills.config.loading import load_config  # noqa: E402
 from npcskills.networks import EnsembleMLP, TanhGaussianPolicies  # noqa: E402
 from npcskills.train import dice  # noqa: E402
 from npcskills.train.data import prepare  # noqa: E402
+from npcskills.train.phase0 import dual_step  # noqa: E402
 from npcskills.train.trainer import SkillTrainer  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
@@ -47,58 +48,56 @@ def _time(fn: object, steps: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, object]:
+def measure(skills: int, steps: int, repeats: int, hidden: int,
+            config_path: Path = DEMOS / "runner.yaml", sets: tuple[str, ...] = ()
+            ) -> dict[str, object]:
     width = f"[{hidden}, {hidden}]"  # both variants: the same value and policy networks
-    config = load_config(
-        DEMOS / "runner.yaml",
-        [f"skills={skills}", f"hidden={width}", f"policy_hidden={width}"],
-    )
-    assert config.policy_hidden is not None
+    config = load_config(config_path, [*sets, f"skills={skills}", f"networks.hidden={width}",
+                                       f"networks.policy_hidden={width}"])
     torch.set_num_threads(1)
-    data = prepare(config, [])
-    trainer = SkillTrainer(config, data)
-    reward = torch.randn(skills, trainer.n) * 0.1  # [Z, N]; the values do not matter here
-    d, a = trainer.obs.width, trainer.unit_actions.width
+    trainer = SkillTrainer(config, prepare(config, []))
+    ctx, state, d = trainer.context, trainer.state, trainer.data
+    gamma, lr = config.ratios.gamma, config.optimiser.lr
+    layers = config.policy_layers()
+    reward = torch.randn(skills, d.rows) * 0.1  # [Z, R]; the values do not matter here
+    weights = torch.rand(skills, d.n)  # [Z, N] behaviour-cloning weights, likewise
+    policy = trainer.phases["policy"]
 
     def batched_value() -> None:
-        trainer._dual_step("values", trainer.values, reward)
+        dual_step(ctx, state, "values", state.networks.values, reward)
 
     def batched_policy() -> None:
-        trainer._policy_step()
+        policy.step(state)
 
-    loop_values = [EnsembleMLP(1, d, config.hidden, 1) for _ in range(skills)]
-    loop_policies = [
-        TanhGaussianPolicies(1, trainer.policy_width, a, config.policy_hidden)
-        for _ in range(skills)
-    ]
-    value_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_values]
-    policy_opts = [torch.optim.Adam(m.parameters(), lr=config.lr) for m in loop_policies]
+    hidden_layers = config.networks.hidden
+    loop_values = [EnsembleMLP(1, d.value_in.width, hidden_layers, 1) for _ in range(skills)]
+    loop_policies = [TanhGaussianPolicies(1, d.policy.width, d.unit_actions.width, layers)
+                     for _ in range(skills)]
+    value_opts = [torch.optim.Adam(m.parameters(), lr=lr) for m in loop_values]
+    policy_opts = [torch.optim.Adam(m.parameters(), lr=lr) for m in loop_policies]
 
     def loop_value() -> None:
-        for z in range(skills):  # the same math as SkillTrainer._dual_step, one skill at a time
-            idx = trainer._indices(1, trainer.n)
+        for z in range(skills):  # the same math as phase0.dual_step, one skill at a time
+            idx, log_count = ctx.sample.virtual_rows(1)
             e = dice.advantages(
                 torch.gather(reward[z : z + 1], 1, idx),
-                loop_values[z](trainer.obs.gather(idx))[..., 0],
-                loop_values[z](trainer.next_obs.gather(idx))[..., 0],
-                trainer.not_done[idx],
-                config.gamma,
+                loop_values[z](d.value_in.gather(idx))[..., 0],
+                loop_values[z](d.value_next_in.gather(idx))[..., 0],
+                d.not_done[idx],
+                gamma,
             )
-            initial = loop_values[z](trainer._initial_states(1))[..., 0]
-            loss = dice.kl_dual_loss(e, initial, config.gamma).sum()
+            initial = loop_values[z](ctx.sample.initial_states(1))[..., 0]
+            loss = dice.kl_dual_loss(e, initial, gamma, log_count).sum()
             value_opts[z].zero_grad()
             loss.backward()
             value_opts[z].step()
 
     def loop_policy() -> None:
-        for z in range(skills):
-            idx = trainer._indices(1, trainer.n)
-            weights = torch.gather(trainer.log_eta[z : z + 1], 1, idx).exp()
+        for z in range(skills):  # the same math as the policy phase's step, one skill a time
+            idx = ctx.sample.indices(1, d.n)
             loss = -(
-                weights
-                * loop_policies[z].log_prob(
-                    trainer.policy_inputs(idx), trainer.unit_actions.gather(idx)
-                )
+                torch.gather(weights[z : z + 1], 1, idx)
+                * loop_policies[z].log_prob(d.policy.of(idx), d.unit_actions.gather(idx))
             ).mean()
             policy_opts[z].zero_grad()
             loss.backward()
@@ -108,9 +107,9 @@ def measure(skills: int, steps: int, repeats: int, hidden: int) -> dict[str, obj
         fn()
     result: dict[str, object] = {
         "skills": skills,
-        "hidden": config.hidden,
-        "policy_hidden": config.policy_hidden,
-        "batch": config.batch_size,
+        "hidden": config.networks.hidden,
+        "policy_hidden": layers,
+        "batch": config.optimiser.batch_size,
     }
     for name, batched, loop in (
         ("value", batched_value, loop_value),

@@ -121,6 +121,35 @@ def test_training_gathers_the_stacked_rows_the_asset_will_see(tmp_path: Path) ->
     np.testing.assert_array_equal(one.data.policy.of(rows)[0].numpy(), got[0, :, 8:].numpy())
 
 
+def test_the_parity_pass_is_made_once_however_often_the_policies_are_saved(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Policy selection saves the policies before the run does: the parity sample (a pass
+    over every row) is built once, and both saves hold the same sample."""
+    from npcskills.train.summary import saved_policies
+
+    trainer, data = _trainer(tmp_path, policy_features=FEATURES, history=HISTORY,
+                             outer_iterations=0, policy_steps=0)
+    calls: list[int] = []
+    real = rundir.parity_sample
+
+    def counted(*args: Any) -> Any:
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(rundir, "parity_sample", counted)
+    out = trainer.outcome()
+    first, second = saved_policies(trainer.config, data, out), saved_policies(
+        trainer.config, data, out)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first.parity_observations, second.parity_observations)
+    expected = real(data.dataset.observations, data.dataset.episode_ids,
+                    data.policy_columns, HISTORY)
+    for got, want in zip((first.parity_observations, first.data_low, first.data_high),
+                         expected):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_resume_mid_policy_phase_reproduces_the_weights(tmp_path: Path) -> None:
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)

@@ -15,13 +15,14 @@ import inspect
 import json
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 import npcskills
-from npcskills import envs
+from npcskills import envs, rundir
 from npcskills.behaviours import base as behaviour_base
 from npcskills.config.bounds import check_data_paths
 from npcskills.config.schema import TrainConfig
@@ -119,6 +120,18 @@ class PreparedData:
     def normalise(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         out: NDArray[np.float32] = ((obs - self.obs_mean) / self.obs_std).astype(np.float32)
         return out
+
+    @cached_property
+    def parity_inputs(
+        self,
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+        """The export's parity sample of policy inputs and their per-column min and max
+        (:func:`npcskills.rundir.parity_sample`): a pass over every row, made once however
+        often a run's policies are saved (policy selection saves them before the run does)."""
+        return rundir.parity_sample(
+            self.dataset.observations, self.dataset.episode_ids, self.policy_columns,
+            self.history,
+        )
 
 
 def _features_of(

@@ -209,9 +209,7 @@ def saved_policies(config: TrainConfig, data: PreparedData, out: Outcome) -> run
     """Everything an export needs, without the trainer: weights, normalisation, names,
     bounds, and the parity sample of offline observations."""
     meta = data.dataset.metadata
-    rows, low, high = rundir.parity_sample(
-        data.dataset.observations, data.dataset.episode_ids, data.policy_columns, data.history
-    )
+    rows, low, high = data.parity_inputs
     return rundir.SavedPolicies(
         skills=config.skills,
         hidden=tuple(config.policy_layers()),
