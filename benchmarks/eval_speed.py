@@ -25,28 +25,35 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def tiny_runner_run(root: Path) -> Path:
-    import yaml
+TINY_STEPS = {
+    "ratios": {"discriminator_steps": 200, "expert_value_steps": 300},
+    "loop": {"outer_iterations": 3, "value_steps": 100, "skill_steps": 50},
+    "extraction": {"steps": 500},
+}
+"""The tiny run's step counts, each in its section of the runner demo's config."""
 
-    from npcskills.train.lifecycle import train
+
+def tiny_runner_config(root: Path) -> Path:
+    """``demos/runner.yaml`` with :data:`TINY_STEPS` and a fresh cache under ``root``."""
+    import yaml
 
     demo = yaml.safe_load(
         (Path(__file__).resolve().parent.parent / "demos/runner.yaml").read_text()
     )
-    demo.update(
-        discriminator_steps=200,
-        expert_value_steps=300,
-        outer_iterations=3,
-        value_steps=100,
-        skill_steps=50,
-        policy_steps=500,
-    )
-    demo["data"]["cache_dir"] = str(root / "cache")
+    for section, keys in TINY_STEPS.items():
+        demo.setdefault(section, {}).update(keys)
+    demo.setdefault("data", {})["cache_dir"] = str(root / "cache")
     (root / "c.yaml").write_text(yaml.safe_dump(demo))
-    return train(root / "c.yaml", out=root / "run", quiet=True).run_dir
+    return root / "c.yaml"
 
 
-def runner_eval(run_dir: Path, repeats: int) -> dict[str, object]:
+def tiny_runner_run(root: Path) -> Path:
+    from npcskills.train.lifecycle import train
+
+    return train(tiny_runner_config(root), out=root / "run", quiet=True).run_dir
+
+
+def runner_eval(run_dir: Path, repeats: int, episodes: int = 10) -> dict[str, object]:
     from npcskills.evaluate.command import run_eval
     from npcskills.evaluate.evaluation import evaluate, load_for_eval
 
@@ -54,14 +61,14 @@ def runner_eval(run_dir: Path, repeats: int) -> dict[str, object]:
     figures = []
     for _ in range(repeats):
         start = time.perf_counter()
-        evaluate(run, 10, 0, blocked=False)
+        evaluate(run, episodes, 0, blocked=False)
         figures.append(time.perf_counter() - start)
     start = time.perf_counter()
-    run_eval(run_dir, 10, 0, None, blocked=False)
+    run_eval(run_dir, episodes, 0, None, blocked=False)
     whole = time.perf_counter() - start
     return {
         "skills": run.skills,
-        "episodes": 10,
+        "episodes": episodes,
         "figures_seconds_median": round(statistics.median(figures), 2),
         "figures_runs": [round(f, 2) for f in figures],
         "whole_eval_with_pictures_seconds": round(whole, 2),

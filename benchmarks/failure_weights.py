@@ -52,7 +52,7 @@ def tables(run_dir: Path) -> dict[str, Any]:
     out: dict[str, Any] = {
         "run": str(run_dir),
         "algorithm": run.summary["algorithm"],
-        "expert_features": list(run.config.expert_features or []),
+        "expert_features": list(run.config.features.expert or []),
         "terminal_rows": int(dataset.terminals.sum()),
         "rows": int(len(falling)),
         "absorbing_count": ratios.absorbing_count,
@@ -87,15 +87,16 @@ def tables(run_dir: Path) -> dict[str, Any]:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--baseline", type=Path)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     result = {"benchmark": "failure_weights", "run": tables(args.run_dir)}
     if args.baseline is not None:
         result["baseline"] = tables(args.baseline)
     print(json.dumps(result, indent=2))
+    return result
 
 
 if __name__ == "__main__":
