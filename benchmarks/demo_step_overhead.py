@@ -106,14 +106,14 @@ def measure(character: str, export_dir: Path, steps: int, blocks: int) -> dict[s
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, action="append", default=[],
                         help="a run directory (repeatable; one per character)")
     parser.add_argument("--characters", nargs="+", default=["quadruped", "runner", "walker"])
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--blocks", type=int, default=5)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     given = {}
     for run_dir in args.run:
         given[read_summary(run_dir)["env"]] = run_dir
@@ -126,12 +126,14 @@ def main() -> None:
             result = measure(character, export_dir, args.steps, args.blocks)
             result["run"] = str(given[character]) if character in given else "tiny on-the-fly"
             results.append(result)
-    print(json.dumps({
+    report = {
         "benchmark": "demo_step_overhead",
         "compared_against": "the same loop driven by the scripted expert controller",
         "threads": 1,
         "results": results,
-    }, indent=2))
+    }
+    print(json.dumps(report, indent=2))
+    return report
 
 
 if __name__ == "__main__":

@@ -44,11 +44,11 @@ def per_call(fn: Callable[[], object], calls: int) -> float:
     return (time.perf_counter() - start) / calls * 1e6
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--run", type=Path, help="A completed run directory (default: train one)")
     parser.add_argument("--blocks", type=int, default=30)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         from npcskills.exporters.onnx import export
 
@@ -69,8 +69,9 @@ def main() -> None:
                 "model_only_us": statistics.median(unchecked),  # _run: no checks
                 "finite_check_alone_us": statistics.median(alone),
             }
-    print(json.dumps({"benchmark": "runtime_nonfinite_check", "blocks": args.blocks,
-                      **figures}, indent=2))
+    report = {"benchmark": "runtime_nonfinite_check", "blocks": args.blocks, **figures}
+    print(json.dumps(report, indent=2))
+    return report
 
 
 if __name__ == "__main__":

@@ -32,11 +32,11 @@ def timed_plan(config: Path, trials: int) -> float:
     return seconds
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=REPO / "demos" / "runner.yaml")
     parser.add_argument("--trials", type=int, default=10_000)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if not getattr(yaml, "__with_libyaml__", False):
         raise SystemExit("PyYAML was built without libyaml here: nothing to compare")
     fast = timed_plan(args.config, args.trials)
@@ -46,9 +46,10 @@ def main() -> None:
         slow = timed_plan(args.config, args.trials)
     finally:
         yaml.CSafeLoader = c_loader
-    print(json.dumps({"trials": args.trials, "seconds_libyaml": round(fast, 2),
-                      "seconds_pure_python_yaml": round(slow, 2),
-                      "ratio": round(slow / fast, 2)}))
+    report = {"trials": args.trials, "seconds_libyaml": round(fast, 2),
+              "seconds_pure_python_yaml": round(slow, 2), "ratio": round(slow / fast, 2)}
+    print(json.dumps(report))
+    return report
 
 
 if __name__ == "__main__":
