@@ -225,6 +225,22 @@ def test_a_flat_config_reads_in_sections_with_one_note(tmp_path: Path) -> None:
     assert load_config(Path("demos/runner.yaml"), (), notes) and len(notes) == 1  # none there
 
 
+def test_a_flat_set_keeps_the_stop_rules_the_file_turned_on(tmp_path: Path) -> None:
+    """A flat config means the stop rules off (they came after it), but a flat ``--set`` on a
+    sectioned file is one key, not a config: the file's rules stay as the file says."""
+    raw = {"character": "runner", "loop": {"settle_iterations": 3},
+           "extraction": {"patience": 5}}
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(raw))
+    for override in ("policy_steps=100", "extraction.steps=100"):
+        config = load_config(tmp_path / "c.yaml", [override])
+        assert config.extraction.steps == 100
+        assert (config.loop.settle_iterations, config.extraction.patience) == (3, 5), override
+    (tmp_path / "flat.yaml").write_text(yaml.safe_dump({"character": "runner",
+                                                        "policy_steps": 100}))
+    config = load_config(tmp_path / "flat.yaml", ["extraction.patience=4"])
+    assert (config.loop.settle_iterations, config.extraction.patience) == (0, 4)
+
+
 def test_keys_another_key_makes_meaningless_are_refused_or_warned(tmp_path: Path) -> None:
     from npcskills.errors import UserError
 

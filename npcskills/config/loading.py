@@ -40,9 +40,12 @@ __all__ = [
 ]
 
 # -- configs from before the sections ------------------------------------------------------
-def from_flat(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+def from_flat(raw: dict[str, Any], whole: bool = True) -> tuple[dict[str, Any], list[str]]:
     """``raw`` with its flat keys moved into their sections, and those keys as
-    ``"old -> new"`` (none when there were none). A key given both ways is an error."""
+    ``"old -> new"`` (none when there were none). A key given both ways is an error.
+    ``whole``: ``raw`` is a whole config (a file), so a flat one also gets the keys added
+    since the flat form as that form meant them (off); ``--set`` overrides are not a whole
+    config, and a flat override must not switch off what the file turned on."""
     moved: list[str] = []
     out = {k: v for k, v in raw.items() if k not in FLAT_KEYS}
     for key, value in raw.items():
@@ -58,7 +61,7 @@ def from_flat(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
                             "before the config had sections); give it once")
         node[name] = convert(value) if convert is not None else value
         moved.append(f"{key} -> {dotted}")
-    if moved:  # the flat form: what it meant before the keys added since existed
+    if moved and whole:  # the flat form: what it meant before the keys added since existed
         for dotted, value in ADDED_SINCE_FLAT.items():
             section, name = dotted.split(".")
             node = out.setdefault(section, {})
@@ -230,7 +233,7 @@ def load_config(
     try:
         # each in today's form first, so that a flat --set overrides the file's sectioned key
         from_file, moved = from_flat(from_file)
-        asked, moved_set = from_flat(asked)
+        asked, moved_set = from_flat(asked, whole=False)
         said += flat_note(moved + [f"{m} (--set)" for m in moved_set])
         raw = _merge(from_file, asked)
         config = config_from_dict(raw)
