@@ -36,14 +36,10 @@ from npcskills.errors import UserError
 from npcskills.fileio import finite_for_json
 from npcskills.train.data import PreparedData, prepare
 from npcskills.train.shaping import holdout_split
+from npcskills.train.singling import NEAR_CHANCE, NEAR_CHANCE_STEPS, indistinct
 from npcskills.train.summary import COVERAGE_ACCURACY, expert_singling
 from npcskills.train.trainer import SkillTrainer
 
-NEAR_CHANCE = 0.6
-"""A held-out expert-vs-offline accuracy under this is near chance (0.5)."""
-NEAR_CHANCE_STEPS = 200
-"""The fewest discriminator steps whose near-chance accuracy is blamed on the features: a
-shorter fit (the tests' 20 steps) may simply not have learnt yet. The default is 500."""
 HOLDOUT_SHARE = 0.2
 """Share of the episodes (of the rows, for a single episode) the fit never sees."""
 LEVELS = ("error", "warning", "note", "ok")
@@ -222,7 +218,8 @@ def _fit(config: TrainConfig, data: PreparedData, report: Report) -> None:
     seconds = time.perf_counter() - started
     held_out_rows = {"offline": int(len(held_o)), "expert": int(len(held_e))}
     _report_fit(report, config, accuracy, trainer.expert_accuracy, kl, seconds, held_out_rows)
-    _singles_out(accuracy, config.ratios.discriminator_steps, data, trainer, fit_o, report)
+    _singles_out(accuracy, kl, config.ratios.discriminator_steps, data, trainer, fit_o,
+                 report)
 
 
 def _fit_rows(data: PreparedData, fit_o: np.ndarray, fit_e: np.ndarray) -> PreparedData:
@@ -301,26 +298,23 @@ def _report_fit(
     )
 
 
-def _singles_out(accuracy: float, steps: int, data: PreparedData, trainer: SkillTrainer,
-                 fit_rows: np.ndarray, report: Report) -> None:
-    """Whether the expert features can single out the expert: the held-out accuracy against
-    chance (judged after a fit of NEAR_CHANCE_STEPS discriminator steps or more; null
-    before), and the lift of the ratios on the episodes that look most like the traces
-    (npcskills/train/singling.py)."""
+def _singles_out(accuracy: float, kl: float, steps: int, data: PreparedData,
+                 trainer: SkillTrainer, fit_rows: np.ndarray, report: Report) -> None:
+    """Whether the expert features can single out the expert: a warning only when the
+    held-out accuracy is near chance and the uniform weights' KL is next to 0 (both;
+    :func:`npcskills.train.singling.indistinct` says why), null before a fit of
+    NEAR_CHANCE_STEPS; and the singling lift as a figure (npcskills/train/singling.py)."""
     judged = steps >= NEAR_CHANCE_STEPS
-    near = judged and accuracy < NEAR_CHANCE
-    report.figures["expert_vs_offline_near_chance"] = near if judged else None
-    if near:
-        report.add("warning", "fit", f"expert vs offline accuracy {accuracy:.3f} is near chance "
-                   f"(0.5; under {NEAR_CHANCE}): the expert features barely tell the expert's "
-                   "states from the offline data's. Try richer features.expert (more of what "
-                   "the traces carry) or more expert episodes in the offline data")
+    warning = indistinct(accuracy, kl, steps)
+    report.figures["expert_vs_offline_near_chance"] = (accuracy < NEAR_CHANCE) if judged else None
+    report.figures["expert_indistinct"] = (warning is not None) if judged else None
+    if warning is not None:
+        report.add("warning", "fit", warning)
     found = expert_singling(data, trainer.expert_log_ratios().numpy(), fit_rows)
     report.figures["singling"] = None if found is None else dataclasses.asdict(found)
     if found is not None:
-        report.add("warning" if found.warns else "ok", "singling", found.line() if found.warns
-                   else f"the expert ratios give the {found.episodes} offline episodes nearest "
-                   f"the traces {found.lift:.2f}x their share of the rows")
+        report.add("note", "singling", found.line() + ": a figure, not a verdict "
+                   "(docs/training.md, \"Preflight\")")
 
 
 def show(report: Report, as_json: bool) -> int:

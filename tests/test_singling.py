@@ -1,5 +1,6 @@
-"""Whether the data can single out the expert: the singling lift (npcskills/train/singling.py)
-and validate's near-chance warning (docs/training.md, "Preflight")."""
+"""Whether the data can single out the expert: the singling lift (npcskills/train/singling.py,
+a figure) and the warning of validate and train when the expert features cannot tell the
+expert from the rest (docs/training.md, "Preflight")."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import pytest
 import yaml
 
 from npcskills.data.collect import collect, dataset_to_traces
-from npcskills.train.singling import LIFT_WARNING, singling
+from npcskills.train.lifecycle import train
+from npcskills.train.singling import indistinct, singling
 from npcskills.validate import run_validate
 
 EPISODES, LENGTH, D = 40, 50, 4
@@ -34,15 +36,15 @@ def _lift(log_eta_expert: np.ndarray, obs: np.ndarray, ids: np.ndarray,
     return found.lift
 
 
-def test_ratios_that_favour_the_expert_like_episodes_lift_them_and_uniform_ones_warn() -> None:
+def test_ratios_that_favour_the_expert_like_episodes_lift_them_and_uniform_ones_do_not(
+) -> None:
     rng = np.random.default_rng(0)
     obs, ids = _offline(rng)
     favour = np.where(ids < 4, np.log(20.0), 0.0)  # 20x the weight per row on episodes 0-3
     lift = _lift(favour, obs, ids, rng)
     assert lift == pytest.approx(20 * 4 / (20 * 4 + 36) / 0.1, rel=1e-6)  # 6.9
-    assert lift >= LIFT_WARNING
     uniform = _lift(np.zeros(len(ids)), obs, ids, rng)
-    assert uniform == pytest.approx(1.0, rel=1e-6) and uniform < LIFT_WARNING
+    assert uniform == pytest.approx(1.0, rel=1e-6)
     # weight on the episodes furthest from the traces: below 1
     assert _lift(np.where(ids >= 36, np.log(20.0), 0.0), obs, ids, rng) < 1.0
 
@@ -76,7 +78,22 @@ def indistinguishable(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _near_chance(folder: Path, steps: int) -> tuple[object, list[str]]:
     report = run_validate(folder / "cfg.yaml", overrides=(f"ratios.discriminator_steps={steps}",))
     warnings = [f.message for f in report.findings if f.level == "warning"]
+    assert report.figures["expert_indistinct"] == (bool(warnings) if steps >= 200 else None)
     return report.figures["expert_vs_offline_near_chance"], warnings
+
+
+def test_the_warning_needs_both_figures_at_chance() -> None:
+    """The shipped demos' own figures (validate at their defaults: runner, walker,
+    quadruped), whose skills move, stay silent; so does HalfCheetah's; traces that are the
+    offline data's own states warn; a fit too short to have learnt is not judged."""
+    for accuracy, kl in [(0.640, 0.335), (0.570, 0.146), (0.620, 0.160), (0.770, 0.28)]:
+        assert indistinct(accuracy, kl, 500) is None
+    assert indistinct(0.499, 0.3, 500) is None  # near chance, but the KL sees a difference
+    assert indistinct(0.7, 0.001, 500) is None  # the other way round
+    assert indistinct(0.499, 0.001, 20) is None  # 20 steps: not judged
+    line = indistinct(0.499, 0.001, 200)
+    assert line is not None and "0.499" in line and "0.001 nats" in line
+    assert "richer features.expert" in line and "\n" not in line
 
 
 def test_validate_warns_when_the_expert_features_cannot_tell_expert_from_offline(
@@ -85,6 +102,19 @@ def test_validate_warns_when_the_expert_features_cannot_tell_expert_from_offline
     near, warnings = _near_chance(indistinguishable, 200)
     assert near is True
     assert any("near chance" in w and "richer features.expert" in w for w in warnings)
+
+
+def test_train_warns_and_records_it_when_the_expert_is_indistinct(
+    indistinguishable: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    result = train(indistinguishable / "cfg.yaml", out=tmp_path / "run", quiet=True,
+                   overrides=("ratios.discriminator_steps=200", "loop.outer_iterations=1",
+                              "loop.value_steps=5", "loop.skill_steps=5",
+                              "loop.skill_init_steps=5", "extraction.steps=5"))
+    line = result.summary["expert_indistinct"]
+    assert line is not None and "cannot tell the expert's play from the rest" in line
+    assert line in (tmp_path / "run" / "train.log").read_text()
+    assert "lift" in result.summary["singling"] and "warning" not in result.summary["singling"]
 
 
 def test_a_fit_too_short_to_have_learnt_is_not_judged(indistinguishable: Path) -> None:

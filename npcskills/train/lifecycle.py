@@ -37,7 +37,6 @@ from npcskills.config.schema import CONSTRAINT_TOLERANCE, TrainConfig
 from npcskills.errors import Diverged, Interrupted, UserError
 from npcskills.fileio import finite_for_json
 from npcskills.train.data import PreparedData, prepare
-from npcskills.train.singling import Singling
 from npcskills.train.summary import (
     COVERAGE_ACCURACY,
     build_summary,
@@ -390,9 +389,8 @@ def _log_fall_backs(trainer: SkillTrainer, config: TrainConfig, log: RunLog) -> 
 
 def _log_closing_warnings(summary: dict[str, Any], out: Outcome, config: TrainConfig,
                           log: RunLog) -> None:
-    found = summary.get("singling")
-    if found and found["warning"]:
-        log(Singling(**{k: v for k, v in found.items() if k != "warning"}).line(), warn=True)
+    if summary.get("expert_indistinct"):
+        log(summary["expert_indistinct"], warn=True)
     for line in summary["terminal_diagnostics"]["warnings"]:
         log(line, warn=True)
     if summary["terminal_diagnostics"]["warnings"] and out.rows_left_out is not None:

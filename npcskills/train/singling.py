@@ -23,16 +23,25 @@ from scipy.spatial import cKDTree
 
 NEAREST_SHARE = 0.1
 """The share of the offline episodes (nearest to the traces first) whose weight is judged."""
-LIFT_WARNING = 2.0
-"""Below this lift the ratios barely favour the episodes that look like the expert."""
 MAX_TRACE_STATES, MAX_OFFLINE_ROWS = 20_000, 200_000
 """Evenly spaced subsamples that the nearest-neighbour distances use (seconds, not minutes,
 at millions of rows)."""
+NEAR_CHANCE = 0.6
+"""An expert-vs-offline accuracy under this is near chance (0.5)."""
+NEAR_CHANCE_STEPS = 200
+"""The fewest discriminator steps whose near-chance accuracy is blamed on the features: a
+shorter fit (the tests' 20 steps) may simply not have learnt yet. The default is 500."""
+INDISTINCT_KL = 0.05
+"""An ``offline_kl_to_expert`` (nats) under this: the offline data, weighted uniformly, are
+already the expert's distribution as the expert features see it."""
 
 
 @dataclass(frozen=True)
 class Singling:
-    """How much the expert's ratios favour the episodes that look most like the traces."""
+    """How much the expert's ratios favour the episodes that look most like the traces: a
+    figure to read, not a verdict. It warned under 2 until measured on the shipped demos,
+    which all train skills that move at lifts of 1.09-1.40, while HalfCheetah's skills stood
+    still at 2.08 (docs/results/2026-12-21-profile-seeds-and-warnings.md)."""
 
     features: tuple[str, ...]  # the trace features the distances are in
     episodes: int  # the nearest episodes judged
@@ -40,18 +49,30 @@ class Singling:
     weight_share: float  # their share of eta_E's weight
     lift: float  # weight_share / row_share
 
-    @property
-    def warns(self) -> bool:
-        return self.lift < LIFT_WARNING
-
     def line(self) -> str:
         return (f"the expert ratios give the {self.episodes} offline episodes that look most "
                 f"like the traces (by {len(self.features)} trace features) {self.weight_share:.1%}"
-                f" of their weight for {self.row_share:.1%} of the rows (lift {self.lift:.2f}, "
-                f"under {LIFT_WARNING:g}): the expert features cannot single out the expert's "
-                "episodes, so the skills clone other players' play as much as the expert's. "
-                "Try richer features.expert (more of what the traces carry: joint angles and "
-                "velocities, not only the speed) or more expert episodes in the offline data")
+                f" of their weight for {self.row_share:.1%} of the rows (lift {self.lift:.2f})")
+
+
+def indistinct(accuracy: float, offline_kl: float, steps: int) -> str | None:
+    """The warning when the expert features cannot single out the expert at all, else None.
+
+    Both of the state discriminator's figures must say so: its expert-vs-offline accuracy
+    near chance (after a fit of :data:`NEAR_CHANCE_STEPS` or more) *and* the uniform weights'
+    KL to the expert under :data:`INDISTINCT_KL`. Either alone is no verdict: the shipped
+    demos hold other players at the expert's pace by design, and measured 0.57-0.67 accuracy
+    with 0.15-0.34 nats while their skills moved; traces that are the offline data's own
+    states measure 0.50 and 0.001."""
+    if steps < NEAR_CHANCE_STEPS or not accuracy < NEAR_CHANCE or not offline_kl < INDISTINCT_KL:
+        return None
+    return (f"expert vs offline accuracy {accuracy:.3f} is near chance (0.5; under "
+            f"{NEAR_CHANCE}) and the offline data weighted uniformly are already "
+            f"{offline_kl:.3f} nats from the expert (under {INDISTINCT_KL}): the expert features "
+            "cannot tell the expert's play from the rest, so the imitation constraint holds "
+            "whatever the skills clone. Try richer features.expert (more of what the traces "
+            "carry: joint angles and velocities, not only the speed) or more expert episodes "
+            "in the offline data")
 
 
 def _even(n: int, most: int) -> NDArray[np.int64]:

@@ -20,7 +20,7 @@ from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
-from npcskills.train.singling import Singling, singling
+from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
 
 COVERAGE_ACCURACY = 0.99
@@ -72,6 +72,10 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
         **_means(config, data, out),
         "coverage_warning": bool(accuracy >= COVERAGE_ACCURACY),
         "singling": _singling(data, out.log_eta_expert[0, : out.n].numpy()),
+        # the one-line warning when the expert features cannot tell the expert's play from
+        # the rest (train/singling.py, indistinct); null when they can
+        "expert_indistinct": indistinct(accuracy, out.offline_kl_to_expert,
+                                        config.ratios.discriminator_steps),
         "terminal_diagnostics": _failure(data, out),
         "absorbing_rows": int(out.absorbing),
         # KL(d_O || d_E): what uniform weighting of the offline data would score, a reference
@@ -126,7 +130,7 @@ def expert_singling(data: PreparedData, log_eta_expert: np.ndarray,
 
 def _singling(data: PreparedData, log_eta_expert: np.ndarray) -> dict[str, Any] | None:
     found = expert_singling(data, log_eta_expert)
-    return None if found is None else {**asdict(found), "warning": found.warns}
+    return None if found is None else asdict(found)
 
 
 def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, Any]:
