@@ -25,7 +25,7 @@ that to about 1e-5 relative here; 1e-3 still catches any change of the computati
 
 TINY = [c for c in CASES if not c.slow]
 
-ADDED_SINCE_RECORDING = ("singling",)
+ADDED_SINCE_RECORDING = ("singling", "expert_indistinct")
 """summary.json keys added after the golden files were recorded: new diagnostics beside the
 recorded figures (each figure recorded is still compared)."""
 
