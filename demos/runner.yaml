@@ -17,3 +17,8 @@ loop:
   outer_iterations: 12
 extraction:
   steps: 3000
+  # each skill clones its heaviest episodes (half its weight), one route rather than the
+  # average of several: at three training seeds 28 of 30 skill evaluations reach the goal in
+  # 8 of 10 episodes or more (22 of 30 without), identifiability 0.96-1.00 (0.82-0.92)
+  # (docs/results/2026-12-21-profile-seeds-and-warnings.md)
+  focus: heaviest

@@ -131,9 +131,11 @@ def config_for(case: Case, cache: Path) -> dict[str, Any]:
     if case.name == "runner-demo":
         raw = yaml.safe_load((REPO / "demos" / "runner.yaml").read_text())
         raw.setdefault("data", {})["cache_dir"] = str(cache)
-        # recorded at af56c0d, when the demo trained at the default sizes (it has stated its
-        # own since; the golden files check the trainer, not the demo's choice)
+        # recorded at af56c0d, when the demo trained at the default sizes and cloned every
+        # weighted episode (it has stated its own since; the golden files check the trainer,
+        # not the demo's choices)
         raw["networks"] = {"hidden": [128, 128], "policy_hidden": [256, 256]}
+        raw["extraction"]["focus"] = "none"
         return dict(raw)
     data = {
         "dataset": str(FIXTURES / f"golden-{case.data}.npz"),
