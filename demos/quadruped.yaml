@@ -12,3 +12,8 @@ ratios:
   # without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
   # about its budget (docs/results/2026-12-14-early-design-measurements.md)
   log_ratio_clip: 5.0
+extraction:
+  # each skill clones its heaviest episodes (half its weight): at three training seeds no
+  # falls in 300 episodes against falls at every seed without, identifiability 0.94-1.00
+  # against 0.66-0.92 (docs/results/2026-12-21-profile-seeds-and-warnings.md)
+  focus: heaviest
