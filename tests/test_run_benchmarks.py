@@ -6,12 +6,15 @@ sections (issue 24) and crashed; the others are cheap beside the runs trained he
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
-from benchmark_import import benchmarks_importable
+from benchmark_import import BENCHMARKS, benchmarks_importable
 from test_training import tiny
 
 from npcskills.config.loading import load_config
@@ -67,7 +70,15 @@ def test_eval_speed_times_the_figures_the_whole_eval_and_rendering(runner_run: P
     assert len(report["figures_runs"]) == 1 and report["whole_eval_with_pictures_seconds"] > 0
     written = json.loads((runner_run / "eval" / "eval.json").read_text())
     assert written["pictures"]  # the whole eval ran: figures and pictures
-    assert eval_speed.render_rate(False, 3) > 0 and eval_speed.render_rate(True, 3) > 0
+    # in a process of its own: a test before this one may have terminated the process's
+    # EGL display (the whole suite failed here with EGL_NOT_INITIALIZED; alone it passed)
+    code = (f"import sys; sys.path.insert(0, {str(BENCHMARKS)!r}); import eval_speed; "
+            "print(eval_speed.render_rate(False, 3), eval_speed.render_rate(True, 3))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "MUJOCO_GL": "egl"}, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    plain, shadows = (float(v) for v in done.stdout.split())
+    assert plain > 0 and shadows > 0
 
 
 def test_failure_weights_tables_weights_on_falling_and_expert_episodes(walker_run: Path) -> None:
