@@ -8,9 +8,9 @@ features:
   expert: [vx, goal_dx]
   diversity: [y]
 networks:
-  # 6 inputs and 2 actions: at three training seeds these sizes reach the goal as often as
-  # the defaults (128x128, 256x256 policies) with more distinct skills, at 0.4x the CPU
-  # (docs/results/2026-12-21-profile-seeds-and-warnings.md)
+  # 6 inputs and 2 actions: at three training seeds these sizes reach the goal as often on
+  # average as the defaults (128x128, 256x256 policies), with more distinct skills, at 0.4x
+  # the CPU (docs/results/2026-12-21-profile-seeds-and-warnings.md)
   hidden: [64, 64]
   policy_hidden: [128, 128]
 loop:
