@@ -6,11 +6,15 @@ Each side runs in its own subprocess from its own checkout (this tree; a git wor
 ``--baseline`` made under ``--work``, run with it first on ``PYTHONPATH``) with an empty
 ``XDG_CACHE_HOME``, so each collects its data as a first run does. Measured per run: wall
 time, the child's user and system CPU seconds (``resource.getrusage`` of the children), and
-the time to each phase's end from train.log (both releases log "<phase> done; step a/b, t s"
-and "loop iteration i/K"). With ``--repeats R`` the two alternate R times and the medians
-are reported. Prints JSON (also written to ``--out``):
+the time to each phase's end from train.log ("<phase> done; step a/b, t s" and "loop
+iteration i/K"; the first release's train.log holds only its total, since it logged no
+phase lines under ``--quiet``). With ``--repeats R`` the two alternate R times and the
+medians are reported. ``--set KEY=VALUE`` (repeatable) goes to this tree's training only,
+e.g. the stop rules, which are off by default: ``--set loop.settle_iterations=3 --set
+extraction.patience=3``. Prints JSON (also written to ``--out``):
 
     python benchmarks/quickstart.py [--repeats 1] [--baseline b2215ab] [--work /tmp/qs]
+        [--set KEY=VALUE ...]
 
 The goal (issue 26): the runner demo <= 60 s wall on 2 cores, and its system time within
 1.2x the first release's.
@@ -47,7 +51,16 @@ def checkout(commit: str, work: Path) -> Path:
     return tree
 
 
-def run_once(tree: Path, work: Path, label: str) -> dict[str, Any]:
+def train_argv(out: Path, sets: list[str]) -> list[str]:
+    """The README's demo command, writing to ``out``, with ``sets`` as ``--set`` overrides."""
+    argv = [sys.executable, "-m", "npcskills.cli", "train", "demos/runner.yaml",
+            "--out", str(out), "--quiet"]
+    for pair in sets:
+        argv += ["--set", pair]
+    return argv
+
+
+def run_once(tree: Path, work: Path, label: str, sets: list[str]) -> dict[str, Any]:
     """`npcskills train demos/runner.yaml` of ``tree`` from an empty cache."""
     cache = Path(tempfile.mkdtemp(prefix=f"cache-{label}-", dir=work))
     out = work / f"run-{label}-{time.time_ns()}"
@@ -55,9 +68,8 @@ def run_once(tree: Path, work: Path, label: str) -> dict[str, Any]:
            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "npcskills.cli", "train", "demos/runner.yaml",
-                           "--out", str(out), "--quiet"], cwd=tree, env=env,
-                          capture_output=True, text=True)
+    done = subprocess.run(train_argv(out, sets), cwd=tree, env=env, capture_output=True,
+                          text=True)
     wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
@@ -95,6 +107,8 @@ def main() -> None:
     parser.add_argument("--baseline", default="b2215ab", help="the first release's commit")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "quickstart")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override for this tree's training only")
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     old_tree = checkout(args.baseline, args.work)
@@ -102,11 +116,13 @@ def main() -> None:
     for i in range(args.repeats):  # alternating, so a change of machine load hits both
         order = [("now", REPO), ("first_release", old_tree)]
         for label, tree in order if i % 2 == 0 else order[::-1]:
-            runs[label].append(run_once(tree, args.work, label))
+            runs[label].append(run_once(tree, args.work, label,
+                                        args.sets if label == "now" else []))
             print(f"{label}: {runs[label][-1]}", file=sys.stderr, flush=True)
     now, old = median_of(runs["now"]), median_of(runs["first_release"])
     result = {
-        "now": now, "first_release": old, "baseline_commit": args.baseline,
+        "now": now, "now_sets": args.sets, "first_release": old,
+        "baseline_commit": args.baseline,
         "cpu_count": os.cpu_count(),
         "ratio_wall": round(now["wall_seconds"] / old["wall_seconds"], 3),
         "ratio_cpu": round((now["user_seconds"] + now["system_seconds"])

@@ -126,3 +126,14 @@ def test_quickstart_reads_every_phase_end_from_train_log(runner_run: Path) -> No
                                                  "policy"}
     assert figures["loop_iterations"] == 3  # the tiny config's outer_iterations
     assert figures["train_seconds"] > 0
+
+
+def test_quickstart_hands_its_overrides_to_the_training(tmp_path: Path) -> None:
+    """--set reaches `npcskills train` (how the stop rules, off by default, are timed): the
+    command it builds gives the demo's config with them on."""
+    argv = quickstart.train_argv(tmp_path / "run", ["loop.settle_iterations=2",
+                                                    "extraction.patience=2"])
+    assert argv[argv.index("train") + 1] == "demos/runner.yaml"
+    assert argv[-4:] == ["--set", "loop.settle_iterations=2", "--set", "extraction.patience=2"]
+    config = load_config(DEMOS / "runner.yaml", [a for a in argv[-4:] if a != "--set"])
+    assert (config.loop.settle_iterations, config.extraction.patience) == (2, 2)
