@@ -12,7 +12,7 @@ import yaml
 
 from npcskills.data.collect import collect, dataset_to_traces
 from npcskills.train.lifecycle import train
-from npcskills.train.singling import indistinct, singling
+from npcskills.train.singling import BLOCK_ROWS, indistinct, nearest_distances, singling
 from npcskills.validate import run_validate
 
 EPISODES, LENGTH, D = 40, 50, 4
@@ -121,3 +121,16 @@ def test_a_fit_too_short_to_have_learnt_is_not_judged(indistinguishable: Path) -
     near, warnings = _near_chance(indistinguishable, 20)
     assert near is None
     assert not any("near chance" in w for w in warnings)
+
+
+@pytest.mark.parametrize("features", [3, 20])
+def test_nearest_distances_are_exact_on_both_paths(features: int) -> None:
+    """The k-d tree (few features) and the blocked brute force (many) both give every
+    query's distance to its nearest point; more queries than one block."""
+    rng = np.random.default_rng(features)
+    points = rng.normal(size=(300, features)).astype(np.float32)
+    queries = rng.normal(scale=1.5, size=(BLOCK_ROWS + 77, features)).astype(np.float32)
+    found = nearest_distances(points, queries)
+    expected = np.sqrt(((queries[:, None, :].astype(np.float64) - points[None, :, :]) ** 2)
+                       .sum(axis=2)).min(axis=1)
+    np.testing.assert_allclose(found, expected, rtol=1e-9, atol=1e-9)

@@ -23,9 +23,19 @@ from scipy.spatial import cKDTree
 
 NEAREST_SHARE = 0.1
 """The share of the offline episodes (nearest to the traces first) whose weight is judged."""
-MAX_TRACE_STATES, MAX_OFFLINE_ROWS = 20_000, 200_000
-"""Evenly spaced subsamples that the nearest-neighbour distances use (seconds, not minutes,
-at millions of rows)."""
+MAX_TRACE_STATES, MAX_OFFLINE_ROWS = 4_000, 100_000
+"""Evenly spaced subsamples that the nearest-neighbour distances use. The quadruped demo's
+figure (48 trace features, 5,010 trace states, 54,613 rows) took 11.1 s of every training
+with a k-d tree and no trace cap; 3.0 s at these caps by brute force, the lift the same to
+three places (1.106). At the caps before (20,000 and 200,000), random points in 48
+dimensions took 374 s with a k-d tree."""
+KD_TREE_MAX_FEATURES = 8
+"""Up to this many trace features a k-d tree finds the nearest trace state fastest (the
+runner's 6, at the caps: 0.09 s against 0.58 s by brute force); above it the tree visits
+nearly every point, and a blocked brute force is faster (the walker's 27 and the
+quadruped's 48: 2.5 and 1.2 s against 5.4 and 6.9 s, a training beside it). Both exact."""
+BLOCK_ROWS = 2048
+"""Offline rows per block of the brute force (a 2048 x 4000 float64 block is 66 MB)."""
 NEAR_CHANCE = 0.6
 """An expert-vs-offline accuracy under this is near chance (0.5)."""
 NEAR_CHANCE_STEPS = 200
@@ -79,6 +89,24 @@ def _even(n: int, most: int) -> NDArray[np.int64]:
     return np.unique(np.linspace(0, n - 1, min(n, most)).astype(np.int64))
 
 
+def nearest_distances(points: NDArray[np.floating], queries: NDArray[np.floating]
+                      ) -> NDArray[np.float64]:
+    """[Q]: each query's Euclidean distance to its nearest point ([P, D] and [Q, D]), exact:
+    a k-d tree in few dimensions, else blocks of ``|q|^2 + |p|^2 - 2 q.p`` in float64
+    (:data:`KD_TREE_MAX_FEATURES`)."""
+    if points.shape[1] <= KD_TREE_MAX_FEATURES:
+        distance, _ = cKDTree(points).query(queries, k=1)
+        return np.asarray(distance, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64)
+    p_sq = np.einsum("ij,ij->i", p, p)
+    out = np.empty(len(queries))
+    for start in range(0, len(queries), BLOCK_ROWS):
+        q = np.asarray(queries[start : start + BLOCK_ROWS], dtype=np.float64)
+        d2 = (p_sq[None, :] - 2.0 * (q @ p.T)).min(axis=1) + np.einsum("ij,ij->i", q, q)
+        out[start : start + len(q)] = np.sqrt(np.maximum(d2, 0.0))
+    return out
+
+
 def singling(
     observations: NDArray[np.float32], episode_ids: NDArray[np.int64], columns: NDArray[np.int64],
     mean: NDArray[np.float32], std: NDArray[np.float32], trace_states: NDArray[np.float32],
@@ -95,7 +123,7 @@ def singling(
     traces = (trace_states[_even(len(trace_states), MAX_TRACE_STATES)] - mean[columns]) / scale
     rows = _even(len(ids), MAX_OFFLINE_ROWS)
     offline = (np.asarray(observations[rows])[:, columns] - mean[columns]) / scale
-    distance, _ = cKDTree(traces).query(offline, k=1)
+    distance = nearest_distances(traces, offline)
     per_episode = np.full(len(episodes), np.inf)
     for e in np.unique(inverse[rows]):
         per_episode[e] = float(np.median(distance[inverse[rows] == e]))
