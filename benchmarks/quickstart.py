@@ -1,6 +1,7 @@
 """The quickstart as a new user meets it: `npcskills train demos/runner.yaml` from a clean
 cache (collection included), phase by phase, against the first release's trainer (b2215ab)
-run in the same call on the same machine.
+run in the same call on the same machine. ``--demo walker`` or ``--demo quadruped`` times
+that demo the same way (each side its own tree's demos/<demo>.yaml).
 
 Each side runs in its own subprocess from its own checkout (this tree; a git worktree of
 ``--baseline`` made under ``--work``, run with it first on ``PYTHONPATH``) with an empty
@@ -13,11 +14,11 @@ medians are reported. ``--set KEY=VALUE`` (repeatable) goes to this tree's train
 e.g. the stop rules, which are off by default: ``--set loop.settle_iterations=3 --set
 extraction.patience=3``. Prints JSON (also written to ``--out``):
 
-    python benchmarks/quickstart.py [--repeats 1] [--baseline b2215ab] [--work /tmp/qs]
-        [--set KEY=VALUE ...]
+    python benchmarks/quickstart.py [--demo runner] [--repeats 1] [--baseline b2215ab]
+        [--work /tmp/qs] [--set KEY=VALUE ...]
 
-The goal (issue 26): the runner demo <= 60 s wall on 2 cores, and its system time within
-1.2x the first release's.
+The goals (issue 26): the runner demo <= 60 s wall on 2 cores, the walker and the quadruped
+<= 3 minutes, and a demo's system time within 1.2x the first release's.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 PHASE_LINE = re.compile(r"(\w+) done; step \d+/\d+, (\d+) s")
 ITERATION_LINE = re.compile(r"loop iteration (\d+)/(\d+):.*; step \d+/\d+, (\d+) s")
-GOALS = {"wall_seconds": 60.0, "system_vs_baseline": 1.2}
+WALL_GOALS = {"runner": 60.0, "walker": 180.0, "quadruped": 180.0}
+SYSTEM_GOAL = 1.2
 
 
 def checkout(commit: str, work: Path) -> Path:
@@ -51,24 +53,25 @@ def checkout(commit: str, work: Path) -> Path:
     return tree
 
 
-def train_argv(out: Path, sets: list[str]) -> list[str]:
+def train_argv(out: Path, sets: list[str], demo: str = "runner") -> list[str]:
     """The README's demo command, writing to ``out``, with ``sets`` as ``--set`` overrides."""
-    argv = [sys.executable, "-m", "npcskills.cli", "train", "demos/runner.yaml",
+    argv = [sys.executable, "-m", "npcskills.cli", "train", f"demos/{demo}.yaml",
             "--out", str(out), "--quiet"]
     for pair in sets:
         argv += ["--set", pair]
     return argv
 
 
-def run_once(tree: Path, work: Path, label: str, sets: list[str]) -> dict[str, Any]:
-    """`npcskills train demos/runner.yaml` of ``tree`` from an empty cache."""
+def run_once(tree: Path, work: Path, label: str, sets: list[str],
+             demo: str = "runner") -> dict[str, Any]:
+    """`npcskills train demos/<demo>.yaml` of ``tree`` from an empty cache."""
     cache = Path(tempfile.mkdtemp(prefix=f"cache-{label}-", dir=work))
     out = work / f"run-{label}-{time.time_ns()}"
     env = {**os.environ, "XDG_CACHE_HOME": str(cache), "PYTHONPATH": str(tree),
            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    done = subprocess.run(train_argv(out, sets), cwd=tree, env=env, capture_output=True,
+    done = subprocess.run(train_argv(out, sets, demo), cwd=tree, env=env, capture_output=True,
                           text=True)
     wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -103,6 +106,7 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demo", choices=sorted(WALL_GOALS), default="runner")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--baseline", default="b2215ab", help="the first release's commit")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "quickstart")
@@ -117,22 +121,21 @@ def main() -> None:
         order = [("now", REPO), ("first_release", old_tree)]
         for label, tree in order if i % 2 == 0 else order[::-1]:
             runs[label].append(run_once(tree, args.work, label,
-                                        args.sets if label == "now" else []))
+                                        args.sets if label == "now" else [], args.demo))
             print(f"{label}: {runs[label][-1]}", file=sys.stderr, flush=True)
     now, old = median_of(runs["now"]), median_of(runs["first_release"])
     result = {
-        "now": now, "now_sets": args.sets, "first_release": old,
+        "demo": args.demo, "now": now, "now_sets": args.sets, "first_release": old,
         "baseline_commit": args.baseline,
         "cpu_count": os.cpu_count(),
         "ratio_wall": round(now["wall_seconds"] / old["wall_seconds"], 3),
         "ratio_cpu": round((now["user_seconds"] + now["system_seconds"])
                            / (old["user_seconds"] + old["system_seconds"]), 3),
         "ratio_system": round(now["system_seconds"] / max(old["system_seconds"], 1e-9), 3),
-        "goals": GOALS,
+        "goals": {"wall_seconds": WALL_GOALS[args.demo], "system_vs_baseline": SYSTEM_GOAL},
     }
-    result["meets"] = {"wall_seconds": now["wall_seconds"] <= GOALS["wall_seconds"],
-                       "system_vs_baseline": result["ratio_system"]
-                       <= GOALS["system_vs_baseline"]}
+    result["meets"] = {"wall_seconds": now["wall_seconds"] <= WALL_GOALS[args.demo],
+                       "system_vs_baseline": result["ratio_system"] <= SYSTEM_GOAL}
     text = json.dumps(result, indent=2)
     if args.out is not None:
         args.out.write_text(text + "\n")

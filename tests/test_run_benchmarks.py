@@ -137,3 +137,12 @@ def test_quickstart_hands_its_overrides_to_the_training(tmp_path: Path) -> None:
     assert argv[-4:] == ["--set", "loop.settle_iterations=2", "--set", "extraction.patience=2"]
     config = load_config(DEMOS / "runner.yaml", [a for a in argv[-4:] if a != "--set"])
     assert (config.loop.settle_iterations, config.extraction.patience) == (2, 2)
+
+
+@pytest.mark.parametrize("demo", ["walker", "quadruped"])
+def test_quickstart_times_the_demo_it_is_given(tmp_path: Path, demo: str) -> None:
+    """--demo picks the config each side trains, and every demo it offers has a goal."""
+    argv = quickstart.train_argv(tmp_path / "run", [], demo)
+    assert argv[argv.index("train") + 1] == f"demos/{demo}.yaml"
+    assert (DEMOS / f"{demo}.yaml").is_file()
+    assert quickstart.WALL_GOALS[demo] == 180.0
