@@ -8,6 +8,14 @@ data:
 features:
   expert: [base_vx, base_vy, yaw_rate]
   diversity: [base_height, gravity_x, gravity_y]
+networks:
+  # at three training seeds no falls in 300 episodes, identifiability 1.00 at all six
+  # evaluations, a skill under 0.7x the expert's speed at one of six (the defaults, 128x128
+  # with 256x256 policies: two), at 0.5x their CPU; 32x32 value networks or 64x64
+  # policies left a skill under 0.45 m/s at training seed 0
+  # (docs/results/2026-12-21-demo-sizes-and-costs.md)
+  hidden: [64, 64]
+  policy_hidden: [128, 128]
 ratios:
   # without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
   # about its budget (docs/results/2026-12-14-early-design-measurements.md)

@@ -482,8 +482,11 @@ def _random_mdp_files(
     return dataset, traces, tab
 
 
-# the defaults, and the demos' Phase-0 settings (demos/*.yaml)
+# the defaults' Phase-0 settings, and the runner's and the quadruped's own network size
+# (demos/*.yaml; the walker takes the defaults). At 32x32 the KL estimate came out 14% low
+# at seed 0 (0.0101 against 0.0117), so no demo uses it.
 DEMO_PHASE0 = {"hidden": [128, 128], "discriminator_steps": 500}
+DEMO_SIZES = {"hidden": [64, 64]}
 
 
 @pytest.mark.parametrize(
@@ -495,6 +498,8 @@ DEMO_PHASE0 = {"hidden": [128, 128], "discriminator_steps": 500}
         pytest.param(12, 1, {}, marks=pytest.mark.slow),
         pytest.param(40, 0, DEMO_PHASE0, marks=pytest.mark.slow),
         pytest.param(40, 1, DEMO_PHASE0, marks=pytest.mark.slow),
+        pytest.param(40, 0, DEMO_SIZES, marks=pytest.mark.slow),
+        pytest.param(40, 1, DEMO_SIZES, marks=pytest.mark.slow),
     ],
 )
 def test_phase0_at_default_settings_recovers_the_exact_expert_ratios(

@@ -3,8 +3,8 @@
 The expert's ratios eta_E can only favour the offline episodes that look like the expert
 through what the expert features show. Where those features cannot tell the expert's gait
 from other players' (forward speed alone, with other gaits at that speed), the ratios spread
-over every such episode, and the skills clone a blend (docs/method.md, "Cloning a blend of
-gaits"). With no labels, this module finds the offline episodes that look most like the
+over every such episode, and the skills clone a blend (docs/method.md, "Policy
+extraction"). With no labels, this module finds the offline episodes that look most like the
 expert by *everything the traces carry* (which is more than the expert features, where a
 studio records the whole state): each episode's median distance from its states to the
 nearest trace state, in the offline data's standard deviations. The share of eta_E's weight
