@@ -9,9 +9,9 @@ features:
   diversity: [y]
 networks:
   # 6 inputs and 2 actions: at three training seeds these sizes reach the goal in 9 of 10
-  # episodes or more in all 30 skill evaluations (64x64 with 128x128 policies: 8 of 10 or
-  # more in 28; the defaults, 128x128 with 256x256 policies: 25), identifiability 1.00 at
-  # all six, and take less CPU (docs/results/2026-12-21-demo-sizes-and-costs.md)
+  # episodes or more in all 30 skill evaluations (with 128x128 policies: 8 of 10 or more in
+  # 28), identifiability 1.00 at all six, the same ratios, and less CPU
+  # (docs/results/2026-12-21-demo-sizes-and-costs.md)
   hidden: [64, 64]
   policy_hidden: [64, 64]
 loop:
