@@ -256,11 +256,16 @@ def _scipy_ratios_absorbing(
     return eta[:-1], float(eta[-1])
 
 
-def test_phase0_ratios_with_terminals_match_the_absorbing_optimum(tmp_path: Path) -> None:
+@pytest.mark.parametrize("absorbing_value", ["fitted", "exact"])
+def test_phase0_ratios_with_terminals_match_the_absorbing_optimum(
+    tmp_path: Path, absorbing_value: str
+) -> None:
     """Entering state 4 by action 1 ends the episode (74 of 150 episodes): the trainer's
     ratios must be the exact optimum of the problem with its absorbing state, row by row,
-    terminal rows and the absorbing state included."""
-    trainer, tab = _phase0(tmp_path, terminal_state=4)
+    terminal rows and the absorbing state included, whether V(s_abs) is the table's entry
+    or the dual's minimiser given the others (experimental.absorbing_value)."""
+    trainer, tab = _phase0(tmp_path, terminal_state=4,
+                           experimental={"absorbing_value": absorbing_value})
     done = tab["terminals"]
     assert done.sum() > 50 and trainer.data.absorbing > done.sum()
     reward = trainer.state.reward_expert[0].double().numpy()  # [N + 1]: the absorbing row last

@@ -17,7 +17,7 @@ from typing import Any
 
 from npcskills import characters
 from npcskills.algorithms import ALGORITHMS
-from npcskills.config.schema import FOCUS, LEAVE_OUT, WEIGHTS, TrainConfig
+from npcskills.config.schema import ABSORBING_VALUES, FOCUS, LEAVE_OUT, WEIGHTS, TrainConfig
 from npcskills.data.minarifolder import minari_data_dir
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
@@ -218,6 +218,8 @@ BOUNDS: dict[str, Bound] = {
     "experimental.mu_kp": Bound(_GAIN_WHY, 0, 100),
     "experimental.mu_kd": Bound(_GAIN_WHY, 0, 100),
     "experimental.disdain_beta": Bound("a weight beside a reward of order 1", 0, 100),
+    "experimental.absorbing_value": Bound("the two ways V(s_abs) is had",
+                                          choices=ABSORBING_VALUES),
     "experimental.policy_selection_episodes": Bound(
         "rollouts: 4 snapshots x skills x this many episodes, each a full episode in the "
         "simulator", 0, 100,

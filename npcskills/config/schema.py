@@ -128,6 +128,8 @@ NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
 HEAVIEST, LIKELY = "heaviest", "likely"
 FOCUS = (NONE, HEAVIEST, LIKELY)
+FITTED, EXACT = "fitted", "exact"
+ABSORBING_VALUES = (FITTED, EXACT)
 
 
 @dataclass
@@ -196,6 +198,11 @@ class ExperimentalConfig:
     policies (at 1/2, 2/3, 5/6 and the end of extraction) and keeps, per skill, the one that
     keeps the task and moves most like its ratios (docs/method.md, "Policy extraction");
     0: the last step's policies, as a run from files always has."""
+    absorbing_value: str = FITTED
+    """V(s_abs) of data with terminals: ``fitted``, the value network's output like any
+    state's; ``exact``, the KL dual's minimiser given the terminal rows' values, so the
+    absorbing mass is gamma / (1 - gamma) times the mass entering it (docs/method.md,
+    "Terminals"; measured in docs/results/2026-12-21-absorbing-value.md)."""
 
 
 @dataclass

@@ -8,10 +8,13 @@ advantages give log eta_E over the data (docs/method.md, steps 1-2). :func:`dual
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from npcskills.config.schema import EXACT
 from npcskills.networks import EnsembleMLP
 from npcskills.train import dice
 from npcskills.train.phases import Context
@@ -38,13 +41,15 @@ def dual_step(ctx: Context, state: TrainerState, name: str, module: EnsembleMLP,
     members = reward.shape[0]
     idx, log_count = ctx.sample.virtual_rows(members)  # [members, B]
     d = ctx.data
-    e = dice.advantages(
-        torch.gather(reward, 1, idx),
-        _values_of(module, d.value_in.gather(idx)),
-        _values_of(module, d.value_next_in.gather(idx)),
-        d.not_done[idx],
-        ctx.config.ratios.gamma,
-    )
+    value = _values_of(module, d.value_in.gather(idx))
+    next_value = _values_of(module, d.value_next_in.gather(idx))
+    into = exact_absorbing(ctx)
+    if into is not None:  # V(s_abs) exact given the rest: a constant of the step
+        v_abs = absorbing_values(ctx, module, reward, TERMINAL_ROWS_PER_STEP)[:, None]
+        value = torch.where(idx == d.n, v_abs, value)
+        next_value = torch.where(into[idx], v_abs, next_value)
+    e = dice.advantages(torch.gather(reward, 1, idx), value, next_value, d.not_done[idx],
+                        ctx.config.ratios.gamma)
     loss = dice.kl_dual_loss(
         e, _values_of(module, ctx.sample.initial_states(members)), ctx.config.ratios.gamma,
         log_count,
@@ -53,12 +58,63 @@ def dual_step(ctx: Context, state: TrainerState, name: str, module: EnsembleMLP,
     return float(loss.detach()) / members
 
 
+def exact_absorbing(ctx: Context) -> Tensor | None:
+    """[R] the rows that read V(s_abs) (the terminal rows' next state, the absorbing row)
+    when it is :func:`absorbing_values` (``experimental.absorbing_value: exact`` on data with
+    terminals); None when it is the value network's output."""
+    if ctx.config.experimental.absorbing_value != EXACT:
+        return None
+    return ctx.data.into_absorbing
+
+
+TERMINAL_ROWS_PER_STEP = 4096
+"""The terminal rows a dual step reads for V(s_abs): all of them up to this many, else this
+many evenly spaced (an estimate; the full passes always read all of them)."""
+
+
+@torch.no_grad()
+def absorbing_values(ctx: Context, module: EnsembleMLP, reward: Tensor,
+                     limit: int | None = None) -> Tensor:
+    """[members] the V(s_abs) that minimises the KL dual given every other state's value.
+
+    V(s_abs) appears in the dual's terminal rows, e_t = R_t + gamma V(s_abs) - V(s_t), and
+    in the absorbing row, e_a = R_a - (1 - gamma) V(s_abs), which stands for A rows. Its
+    derivative is zero (the dual is convex in it) where the absorbing mass is
+    gamma / (1 - gamma) times the mass entering it, the flow of occupancy:
+
+        V(s_abs) = R_a + log((1 - gamma) A / gamma) - logsumexp_t(R_t - V(s_t)).
+
+    A network fitted to V(s_abs) by minibatches (``experimental.absorbing_value: fitted``,
+    the default) does not get there: the absorbing row's own gradient is scaled by
+    1 - gamma and the terminal rows that pull it down are few (45 in the walker's 54,336),
+    so on the walker it stayed near its initial 0 while the falling episodes' states sat
+    near -25, and a terminal row took a skill's whole weight (ESS 1, KL 8.9). In motion the
+    exact value mended that skill and left others slow on the walker and the quadruped, so
+    it is not the default (docs/results/2026-12-21-absorbing-value.md). ``limit``: read at
+    most this many terminal rows, evenly spaced, the sum scaled up to all of them."""
+    d = ctx.data
+    terminal = d.terminal_index
+    if limit is not None and len(terminal) > limit:
+        terminal = terminal[torch.linspace(0, len(terminal) - 1, limit).long()]
+    values = torch.cat([_values_of(module, x) for x in
+                        d.value_in.chunks(ctx.config.optimiser.chunk_size, terminal)], dim=1)
+    gamma = ctx.config.ratios.gamma
+    spread = torch.logsumexp(reward[:, terminal] - values, dim=1)
+    spread = spread + math.log(len(d.terminal_index) / len(terminal))
+    return reward[:, d.n] + math.log((1 - gamma) * d.absorbing / gamma) - spread
+
+
 @torch.no_grad()
 def all_log_ratios(ctx: Context, module: EnsembleMLP, reward: Tensor) -> Tensor:
     """log eta over the whole dataset for every member of ``module``; [members, R]."""
     d, read = ctx.data, ctx.read
     v = read.chunked(lambda s: _values_of(module, s), d.value_in)
     v_next = read.chunked(lambda s: _values_of(module, s), d.value_next_in)
+    into = exact_absorbing(ctx)
+    if into is not None:
+        v_abs = absorbing_values(ctx, module, reward)  # [members]
+        v[:, d.n] = v_abs
+        v_next[:, into] = v_abs[:, None]
     # in place: at 10M rows every [Z, N] temporary is 200 MB (benchmarks/big_data.py)
     e = dice.advantages(reward, v, v_next, d.not_done, ctx.config.ratios.gamma, inplace=True)
     return dice.log_ratios(e, d.log_count, inplace=True)

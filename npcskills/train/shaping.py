@@ -71,6 +71,8 @@ class TrainingData:
     disc_in: Rows  # [R, E(+1)], the state discriminator's offline input
     expert: Tensor  # [T, E(+1)] normalised expert states (flag 0)
     not_done: Tensor  # [R]
+    into_absorbing: Tensor | None  # [R] bool: the terminal rows and the absorbing row; None
+    terminal_index: Tensor  # [T] the terminal rows, whose transition enters the absorbing row
     log_count: Tensor | None  # [R] log-multiplicities (the absorbing row's), None: all once
     initial_index: Tensor  # [episodes] the first row of every episode
     fit_rows: Tensor  # [N_fit] rows the skill discriminator trains on
@@ -131,10 +133,11 @@ def _absorbing(obs: Rows, next_obs: Rows, ds: Any, data: PreparedData) -> dict[s
     a bootstrapped V(s_abs), and s_abs enters the offline data as one row standing for
     ``absorbing_count`` identical self-loops (every terminated episode padded to the
     longest episode's length). R_E(s_abs) is learned by the state discriminator like any
-    state's (the expert never reaches it), and V(s_abs) is fitted on that whole mass, so
-    the weights of the rare terminal rows are well determined (docs/method.md,
-    "Terminals"). Rows: ``R = N + 1`` (the absorbing row last) when the data has
-    terminals, else ``R = N`` and the data are as they were.
+    state's (the expert never reaches it), and V(s_abs) is fitted on that whole mass, or
+    (``experimental.absorbing_value: exact``) is the dual's exact minimiser given the
+    terminal rows' values (``phase0.absorbing_values``; docs/method.md, "Terminals").
+    Rows: ``R = N + 1`` (the absorbing row last) when the data has terminals, else
+    ``R = N`` and the data are as they were.
     """
     n = len(obs)
     terminals = torch.from_numpy(ds.terminals)  # [N] bool
@@ -144,10 +147,14 @@ def _absorbing(obs: Rows, next_obs: Rows, ds: Any, data: PreparedData) -> dict[s
     if not count:
         return {"rows": n, "absorbing": 0, "value_in": obs, "value_next_in": next_obs,
                 "not_done": (~terminals).float(), "disc_in": own, "expert": expert,
-                "log_count": None}
+                "log_count": None, "into_absorbing": None,
+                "terminal_index": torch.zeros(0, dtype=torch.int64)}
     rows = n + 1
     log_count = torch.zeros(rows)
     log_count[n] = math.log(count)
+    into = torch.zeros(rows, dtype=torch.bool)
+    into[:n] = terminals
+    into[n] = True
     return {
         "rows": rows,
         "absorbing": count,
@@ -157,6 +164,8 @@ def _absorbing(obs: Rows, next_obs: Rows, ds: Any, data: PreparedData) -> dict[s
         "disc_in": own.with_absorbing(),  # [R, E + 1]
         "expert": torch.cat([expert, torch.zeros(len(expert), 1)], dim=1),  # [T, E + 1]
         "log_count": log_count,
+        "into_absorbing": into,
+        "terminal_index": torch.from_numpy(np.flatnonzero(ds.terminals)),
     }
 
 
