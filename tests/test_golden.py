@@ -22,6 +22,11 @@ from golden.make import CASES, HERE, Case, config_for, fingerprint, outcome, tra
 RTOL, ATOL = 1e-3, 1e-4
 """Another CPU: float32 results differ in the last bits, and a few dozen Adam steps carry
 that to about 1e-5 relative here; 1e-3 still catches any change of the computation."""
+SAME_RTOL, SAME_ATOL = 1e-12, 1e-15
+"""The same CPU model: every array bit for bit, but a float64 figure that summary.json
+reduces from them may differ in its last bits (numpy picks its SIMD kernels by the CPU's
+feature flags, which one model name can hide: seen on 2026-12-21, an AMD EPYC with the same
+fingerprint gave vx 0.9841400597302875 for the recorded ...882, from identical arrays)."""
 
 TINY = [c for c in CASES if not c.slow]
 
@@ -39,21 +44,23 @@ def same_machine(record: dict[str, Any]) -> bool:
     return bool(record["fingerprint"] == fingerprint())
 
 
-def differences(a: Any, b: Any, where: str = "") -> list[str]:
-    """Where two JSON trees differ beyond RTOL/ATOL (numbers) or at all (anything else)."""
+def differences(a: Any, b: Any, where: str = "", rtol: float = RTOL,
+                atol: float = ATOL) -> list[str]:
+    """Where two JSON trees differ beyond rtol/atol (numbers) or at all (anything else)."""
     if isinstance(a, dict) and isinstance(b, dict):
         if set(a) != set(b):
             return [f"{where}: keys {sorted(set(a) ^ set(b))}"]
-        return [d for k in a for d in differences(a[k], b[k], f"{where}.{k}")]
+        return [d for k in a for d in differences(a[k], b[k], f"{where}.{k}", rtol, atol)]
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             return [f"{where}: length {len(a)} != {len(b)}"]
-        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{where}[{i}]")]
+        return [d for i, (x, y) in enumerate(zip(a, b))
+                for d in differences(x, y, f"{where}[{i}]", rtol, atol)]
     numbers = (int, float)
     if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
         if math.isnan(a) and math.isnan(b):
             return []
-        return [] if math.isclose(a, b, rel_tol=RTOL, abs_tol=ATOL) else [f"{where}: {a} != {b}"]
+        return [] if math.isclose(a, b, rel_tol=rtol, abs_tol=atol) else [f"{where}: {a} != {b}"]
     return [] if a == b else [f"{where}: {a!r} != {b!r}"]
 
 
@@ -66,8 +73,9 @@ def check(case: Case, run_dir: Path) -> None:
         changed = sorted(k for k in want["sha256"] if got["sha256"].get(k) != want["sha256"][k])
         assert not changed, f"{case.name}: arrays changed bit for bit: {changed}"
         assert set(got["sha256"]) == set(want["sha256"])
-        assert got["summary"] == want["summary"], differences(want["summary"], got["summary"])
-        assert got["metrics"] == want["metrics"], differences(want["metrics"], got["metrics"])
+        for key in ("summary", "metrics"):
+            assert not differences(want[key], got[key], key, SAME_RTOL, SAME_ATOL), \
+                differences(want[key], got[key], key, SAME_RTOL, SAME_ATOL)
         return
     problems = differences(want["summary"], got["summary"], "summary")
     problems += differences(want["metrics"], got["metrics"], "metrics")
