@@ -9,10 +9,10 @@ features:
   expert: [base_vx, base_vy, yaw_rate]
   diversity: [base_height, gravity_x, gravity_y]
 networks:
-  # at three training seeds no falls in 300 episodes, identifiability 1.00 at all six
-  # evaluations, a skill under 0.7x the expert's speed at one of six (the defaults, 128x128
-  # with 256x256 policies: two), at 0.5x their CPU; 32x32 value networks or 64x64
-  # policies left a skill under 0.45 m/s at training seed 0
+  # with focus: heaviest, at three training seeds no falls in 300 episodes, identifiability
+  # 1.00 at all six evaluations, a skill under 0.7x the expert's speed at one of six (the
+  # defaults, 128x128 with 256x256 policies: two), at 0.5x their CPU; 32x32 value networks
+  # or 64x64 policies left a skill under 0.45 m/s at training seed 0
   # (docs/results/2026-12-21-demo-sizes-and-costs.md)
   hidden: [64, 64]
   policy_hidden: [128, 128]
@@ -21,7 +21,10 @@ ratios:
   # about its budget (docs/results/2026-12-14-early-design-measurements.md)
   log_ratio_clip: 5.0
 extraction:
-  # each skill clones its heaviest episodes (half its weight): at three training seeds no
-  # falls in 300 episodes against falls at every seed without, identifiability 0.94-1.00
-  # against 0.66-0.92 (docs/results/2026-12-21-profile-seeds-and-warnings.md)
-  focus: heaviest
+  # each skill clones the episodes of one mode among its heaviest: at three training seeds
+  # every issue-8 bar at eval seeds 123 and 7 (worst skill 0.54 m/s, closest pair
+  # 0.254-0.39, no falls), where cloning its heaviest episodes (focus: heaviest) left a
+  # skill at 0.30 and 0.47 m/s at seed 1 and the closest pair at 0.19-0.20 at three of six
+  # (docs/results/2026-12-21-quadruped-clock-and-cadence.md), and cloning every weighted
+  # episode fell at every seed (docs/results/2026-12-21-profile-seeds-and-warnings.md)
+  focus: mode

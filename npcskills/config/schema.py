@@ -126,8 +126,8 @@ ROW, EPISODE = "row", "episode"
 WEIGHTS = (ROW, EPISODE)
 NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
-HEAVIEST, LIKELY = "heaviest", "likely"
-FOCUS = (NONE, HEAVIEST, LIKELY)
+HEAVIEST, LIKELY, MODE = "heaviest", "likely", "mode"
+FOCUS = (NONE, HEAVIEST, LIKELY, MODE)
 FITTED, EXACT = "fitted", "exact"
 ABSORBING_VALUES = (FITTED, EXACT)
 
@@ -155,8 +155,10 @@ class ExtractionConfig:
     """Which of a skill's episodes it clones: ``none``, all its weighted episodes;
     ``heaviest``, its heaviest episodes that hold half its weight; ``likely``, twice during
     cloning (at 1/3 and 2/3 of the steps) the half of its weight whose episodes its policy
-    explains best (a single gait rather than the average of several; docs/method.md,
-    "Policy extraction")."""
+    explains best; ``mode``, of its heaviest episodes that hold 90% of its weight, those of
+    one mode (split in two twice by each episode's mean and spread of observations and
+    actions, the heavier side kept). Each aims at a single gait rather than the average of
+    several (docs/method.md, "Policy extraction")."""
     leave_out: str = NONE
     """Rows behaviour cloning gives weight 0 after ``weights``: ``none``; or
     ``terminal_episodes``, every row of an episode that ends in a terminal, where a terminal

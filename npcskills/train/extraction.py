@@ -20,6 +20,7 @@ from npcskills.config.schema import (
     EPISODE,
     HEAVIEST,
     LIKELY,
+    MODE,
     NONE,
     TERMINAL_EPISODES,
     TrainConfig,
@@ -97,6 +98,74 @@ def heaviest(mass: Tensor, share: float = 0.5) -> Tensor:
     return torch.zeros_like(keep_sorted).scatter(1, order, keep_sorted)
 
 
+MODE_SHARE = 0.9
+"""``extraction.focus: mode`` looks for the mode among the heaviest episodes holding this
+share of a skill's weight."""
+MODE_SPLITS = 2
+"""... and splits them in two (keeping the heavier side) this many times."""
+
+
+@torch.no_grad()
+def episode_descriptors(data: TrainingData, chunk: int) -> Tensor:
+    """[E, 2 (D + A)] float64: each episode's mean and standard deviation of its rows'
+    observations and actions, every column standardised over the episodes. Gaits of other
+    cadences or postures differ in these (joint velocities' spread, heights, the actions'
+    range) even where the diversity features do not tell them apart."""
+    episode, n = data.episode, data.n
+    count = int(episode.max()) + 1
+    width = data.obs.width + data.unit_actions.width
+    total = torch.zeros(count, width, dtype=torch.float64)
+    square = torch.zeros(count, width, dtype=torch.float64)
+    for start in range(0, n, chunk):
+        rows = torch.arange(start, min(n, start + chunk))
+        x = torch.cat([data.obs.gather(rows), data.unit_actions.gather(rows)], dim=1).double()
+        total.index_add_(0, episode[rows], x)
+        square.index_add_(0, episode[rows], x * x)
+    size = torch.bincount(episode, minlength=count).double().clamp_min(1)[:, None]
+    mean = total / size
+    spread = (square / size - mean * mean).clamp_min(0).sqrt()
+    out = torch.cat([mean, spread], dim=1)
+    return (out - out.mean(dim=0)) / (out.std(dim=0) + 1e-8)
+
+
+def heavier_side(x: Tensor, w: Tensor, iterations: int = 100) -> Tensor:
+    """[M] bool: the heavier of two clusters of the points ``x`` [M, F] weighted by ``w``
+    [M] (weighted 2-means, started from the heaviest point and the point that is farthest
+    from it in weight times squared distance: deterministic)."""
+    first = x[w.argmax()]
+    second = x[(w * ((x - first) ** 2).sum(dim=1)).argmax()]
+    centres = torch.stack([first, second])
+    side = torch.zeros(len(x), dtype=torch.long)
+    for _ in range(iterations):
+        side = torch.cdist(x, centres).argmin(dim=1)
+        moved = centres.clone()
+        for j in range(2):
+            mine = w * (side == j)
+            if float(mine.sum()) > 0:
+                moved[j] = (mine[:, None] * x).sum(dim=0) / mine.sum()
+        if torch.equal(moved, centres):
+            break
+        centres = moved
+    heavy = int(float((w * (side == 1)).sum()) > float((w * (side == 0)).sum()))
+    return side == heavy
+
+
+def one_mode(mass: Tensor, descriptors: Tensor) -> Tensor:
+    """[Z, E] bool: each skill's episodes of one mode, by their descriptors [E, F]: the
+    heaviest episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the
+    heavier side kept each time (at least one episode)."""
+    keep = heaviest(mass, MODE_SHARE)
+    for z in range(len(mass)):
+        for _ in range(MODE_SPLITS):
+            idx = torch.nonzero(keep[z])[:, 0]
+            if len(idx) < 2:
+                break
+            side = heavier_side(descriptors[idx], mass[z, idx])
+            keep[z] = False
+            keep[z, idx[side]] = True
+    return keep
+
+
 def likelier_half(loglik: Tensor, mass: Tensor, mask: Tensor) -> Tensor:
     """[Z, E] bool: of each skill's kept episodes, those whose mean log-likelihood under its
     policy is at least the weighted median of the kept ones' (the half of its weight that its
@@ -135,8 +204,14 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
     episode = ctx.data.episode
     if ctx.config.extraction.focus != NONE and state.episode_mask is None:
         mass = episode_mass(read.weights(state.log_eta[:, :n]), episode)
-        state.episode_mask = (heaviest(mass) if ctx.config.extraction.focus == HEAVIEST
-                              else torch.ones(mass.shape, dtype=torch.bool))
+        focus = ctx.config.extraction.focus
+        if focus == HEAVIEST:
+            state.episode_mask = heaviest(mass)
+        elif focus == MODE:
+            descriptors = episode_descriptors(ctx.data, ctx.config.optimiser.chunk_size)
+            state.episode_mask = one_mode(mass, descriptors)
+        else:
+            state.episode_mask = torch.ones(mass.shape, dtype=torch.bool)
 
     def weights(idx: Tensor) -> Tensor:
         w = log_weights(idx).exp()

@@ -1,0 +1,96 @@
+"""``extraction.focus: mode``: a skill clones the episodes of one mode among its heaviest,
+found by splitting them by their observations' and actions' statistics (docs/method.md,
+"Policy extraction").
+
+The synthetic cases put a skill's weight on two groups of episodes that differ in their
+descriptors, the lighter group's episodes each heavier than the other's, so that
+``heaviest`` keeps a blend of both and the mode must keep the heavier group alone.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from test_bc_episode_weights import _rows, _trainer
+
+from npcskills.train.extraction import (
+    bc_weights,
+    episode_descriptors,
+    heavier_side,
+    heaviest,
+    one_mode,
+)
+
+GROUP_A, GROUP_B = 8, 3  # episodes 0-7 and 8-10
+
+
+def _descriptors(seed: int = 0) -> torch.Tensor:
+    """[11, 4]: two tight groups of episodes 6 units apart."""
+    generator = torch.Generator().manual_seed(seed)
+    x = 0.3 * torch.randn(GROUP_A + GROUP_B, 4, generator=generator, dtype=torch.float64)
+    x[GROUP_A:, 0] += 6.0
+    return x
+
+
+def _mass() -> torch.Tensor:
+    """Skill 0: 0.64 on group A (0.08 an episode), 0.36 on group B (0.12 an episode); skill 1:
+    all on group B."""
+    blend = torch.tensor([0.08] * GROUP_A + [0.12] * GROUP_B, dtype=torch.float64)
+    single = torch.tensor([0.0] * GROUP_A + [0.3, 0.3, 0.4], dtype=torch.float64)
+    return torch.stack([blend, single])
+
+
+def test_heavier_side_is_the_heavier_group_not_the_heaviest_point() -> None:
+    x = _descriptors()
+    w = _mass()[0]
+    side = heavier_side(x, w)
+    assert side.tolist() == [True] * GROUP_A + [False] * GROUP_B
+    # the same weights the other way round: group B is heavier, though A holds the top point
+    w_b = torch.tensor([0.13] + [0.01] * (GROUP_A - 1) + [0.27, 0.27, 0.26], dtype=torch.float64)
+    assert heavier_side(x, w_b).tolist() == [False] * GROUP_A + [True] * GROUP_B
+
+
+def test_one_mode_keeps_one_group_where_heaviest_keeps_a_blend() -> None:
+    x, mass = _descriptors(), _mass()
+    blend = heaviest(mass)[0]
+    assert blend[:GROUP_A].any() and blend[GROUP_A:].any()  # why heaviest is not enough
+    keep = one_mode(mass, x)
+    assert keep[0, :GROUP_A].any() and not keep[0, GROUP_A:].any()
+    assert keep[1, GROUP_A:].any() and not keep[1, :GROUP_A].any()
+
+
+def test_one_mode_is_deterministic_and_keeps_at_least_one_episode() -> None:
+    x, mass = _descriptors(), _mass()
+    assert torch.equal(one_mode(mass, x), one_mode(mass.clone(), x.clone()))
+    lone = torch.zeros(1, GROUP_A + GROUP_B, dtype=torch.float64)
+    lone[0, 4] = 1.0
+    assert one_mode(lone, x).nonzero().tolist() == [[0, 4]]
+
+
+def test_episode_descriptors_are_standardised_means_and_spreads(tmp_path: Path) -> None:
+    trainer, episode_ids = _trainer(tmp_path / "desc")
+    data = trainer.data
+    d = episode_descriptors(data, chunk=7)  # a chunk that does not divide the rows
+    episodes = len(np.unique(episode_ids))
+    assert d.shape == (episodes, 2 * (data.obs.width + data.unit_actions.width))
+    assert d.dtype == torch.float64 and torch.isfinite(d).all()
+    assert torch.allclose(d, episode_descriptors(data, chunk=data.n))  # chunking changes nothing
+    # column 0 is, up to the standardisation, the episode's mean of the first observation
+    rows = torch.arange(data.n)
+    first = data.obs.gather(rows)[:, 0].double().numpy()
+    inverse = np.unique(episode_ids, return_inverse=True)[1]
+    means = np.bincount(inverse, first) / np.bincount(inverse)
+    expected = (means - means.mean()) / (means.std(ddof=1) + 1e-8)
+    np.testing.assert_allclose(d[:, 0].numpy(), expected, atol=1e-9)
+
+
+def test_focus_mode_clones_only_the_kept_episodes(tmp_path: Path) -> None:
+    trainer, episode_ids = _trainer(tmp_path / "mode", extraction={"focus": "mode"})
+    state = trainer.state
+    weights = bc_weights(trainer.context, state, None)(_rows(trainer)).numpy()
+    assert state.episode_mask is not None
+    kept = state.episode_mask.numpy()[:, np.unique(episode_ids, return_inverse=True)[1]]
+    assert (weights[~kept] == 0).all() and (weights[kept] > 0).all()
+    assert kept.any(axis=1).all() and not kept.all(axis=1).any()
