@@ -23,7 +23,20 @@ features:
     front_left_foot_contact, front_right_foot_contact, hind_left_foot_contact,
     hind_right_foot_contact]
   history: 4
+networks:
+  # the quadruped demo's sizes: at three training seeds 174-179 s of training against 240-297 s
+  # at the defaults' (128x128 with 256x256 policies), both with focus: mode
+  # (docs/results/2026-12-21-demos-on-one-recipe.md)
+  hidden: [64, 64]
+  policy_hidden: [128, 128]
 extraction:
-  # a fall is this character's only terminal: behaviour cloning leaves the falling episodes
-  # out (the ratios still see them; docs/method.md, "Policy extraction")
-  leave_out: terminal_episodes
+  # each skill clones the episodes of one mode among its heaviest, one gait rather than the
+  # average of several, the same choice as the runner and quadruped demos: at three training
+  # seeds identifiability 1.00 and the closest pair of skills 0.19-0.35 offline standard
+  # deviations at all six evaluations, where cloning every weighted episode (the demo until
+  # 2026-12-21) kept no falls but left the closest pair at 0.03-0.17 and identifiability at
+  # 0.48-0.70 at one seed; one skill fell once in 10 episodes at one of the six
+  # (docs/results/2026-12-21-demos-on-one-recipe.md). The falling episodes (random play,
+  # this character's only terminals) are never among a skill's mode, so behaviour cloning
+  # needs no switch to leave them out.
+  focus: mode
