@@ -94,3 +94,45 @@ def test_focus_mode_clones_only_the_kept_episodes(tmp_path: Path) -> None:
     kept = state.episode_mask.numpy()[:, np.unique(episode_ids, return_inverse=True)[1]]
     assert (weights[~kept] == 0).all() and (weights[kept] > 0).all()
     assert kept.any(axis=1).all() and not kept.all(axis=1).any()
+
+
+def test_the_outcome_says_what_each_skill_cloned(tmp_path: Path) -> None:
+    """summary.json ``focus``: per skill the kept episodes and the share of its weight they
+    hold, against a count from the mask and the rows' own weights."""
+    trainer, episode_ids = _trainer(tmp_path / "mode", extraction={"focus": "mode"})
+    bc_weights(trainer.context, trainer.state, None)  # builds the mask, as the first step does
+    focus = trainer.outcome().focus
+    mask = trainer.state.episode_mask
+    assert focus is not None and mask is not None
+    assert focus["episodes"] == [int(v) for v in mask.sum(dim=1)] and focus["of"] == 12
+    n = trainer.data.n
+    w = trainer.state.log_eta[:, :n].double().exp().numpy()  # no clip in this config
+    rows_kept = mask.numpy()[:, np.unique(episode_ids, return_inverse=True)[1]]
+    want = (w * rows_kept).sum(axis=1) / w.sum(axis=1)
+    np.testing.assert_allclose(focus["weight_share"], want, rtol=1e-6)  # float32 exp
+    assert all(0 < s < 1 for s in focus["weight_share"])  # one mode: some weight left out
+
+
+def test_train_logs_and_records_the_focus_and_not_without_it(tmp_path: Path) -> None:
+    import json
+
+    from test_training import tiny
+
+    from npcskills.train.lifecycle import train
+
+    for focus in ("mode", "none"):
+        raw = tiny(tmp_path / "cache", extraction={"steps": 5, "focus": focus})
+        (tmp_path / f"{focus}.yaml").write_text(json.dumps(raw))
+        run = tmp_path / f"run-{focus}"
+        summary = train(tmp_path / f"{focus}.yaml", out=run, quiet=True).summary
+        log = (run / "train.log").read_text()
+        if focus == "none":
+            assert "focus" not in summary and "extraction.focus" not in log
+            continue
+        kept = summary["focus"]
+        assert kept["rule"] == "mode" and len(kept["episodes"]) == summary["skills"]
+        assert json.loads((run / "summary.json").read_text())["focus"] == kept
+        shares = ", ".join(f"{s:.0%}" for s in kept["weight_share"])
+        assert (f"behaviour cloning (extraction.focus: mode): the skills cloned "
+                f"{', '.join(map(str, kept['episodes']))} of {kept['of']} episodes, "
+                f"holding {shares} of each skill's weight") in log

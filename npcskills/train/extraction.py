@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -86,6 +87,16 @@ def episode_mass(log_w: Tensor, episode: Tensor) -> Tensor:
     mass = torch.zeros(log_w.shape[0], count, dtype=torch.float64)
     mass.index_add_(1, episode, (log_w - top).exp().double())
     return mass / mass.sum(dim=1, keepdim=True)
+
+
+def kept_figures(mask: Tensor, mass: Tensor) -> dict[str, Any]:
+    """What each skill cloned under ``extraction.focus`` (summary.json ``focus``): how many
+    episodes its ``mask`` [Z, E] kept and the share of its weight ``mass`` [Z, E] (as
+    :func:`episode_mass` gives it) that they hold; a small share means the skill's policy
+    copies a small part of what its ratios weigh."""
+    share = (mass * mask).sum(dim=1) / mass.sum(dim=1).clamp_min(1e-300)
+    return {"episodes": [int(v) for v in mask.sum(dim=1)], "of": int(mask.shape[1]),
+            "weight_share": [float(v) for v in share]}
 
 
 def heaviest(mass: Tensor, share: float = 0.5) -> Tensor:

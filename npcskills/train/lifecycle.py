@@ -389,6 +389,12 @@ def _log_fall_backs(trainer: SkillTrainer, config: TrainConfig, log: RunLog) -> 
 
 def _log_closing_warnings(summary: dict[str, Any], out: Outcome, config: TrainConfig,
                           log: RunLog) -> None:
+    focus = summary.get("focus")
+    if focus:
+        log(f"behaviour cloning (extraction.focus: {focus['rule']}): the skills cloned "
+            f"{', '.join(str(e) for e in focus['episodes'])} of {focus['of']} episodes, "
+            f"holding {', '.join(f'{s:.0%}' for s in focus['weight_share'])} of each "
+            "skill's weight")
     if summary.get("expert_indistinct"):
         log(summary["expert_indistinct"], warn=True)
     for line in summary["terminal_diagnostics"]["warnings"]:

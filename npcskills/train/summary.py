@@ -93,6 +93,8 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
     stopping = _stopping(config, out)
     if stopping is not None:
         summary["stopping"] = stopping
+    if out.focus is not None:  # what each skill cloned (extraction.focus); absent for none
+        summary["focus"] = {"rule": config.extraction.focus, **out.focus}
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -25,7 +26,7 @@ from npcskills.networks import EnsembleMLP, TanhGaussianPolicies
 from npcskills.train.data import PreparedData
 from npcskills.train.doi_loop import LoopPhase, SkillInitPhase
 from npcskills.train.estimates import Estimates
-from npcskills.train.extraction import PolicyPhase, left_out_rows
+from npcskills.train.extraction import PolicyPhase, episode_mass, kept_figures, left_out_rows
 from npcskills.train.multipliers import Multipliers
 from npcskills.train.phase0 import DiscriminatorPhase, ExpertValuePhase
 from npcskills.train.phases import Context, Phase
@@ -99,6 +100,7 @@ class Outcome:
     rows_left_out: float | None  # share of the rows behaviour cloning left out, or None
     stopped: dict[str, int]  # phase -> the iteration (loop) or step (policy) it stopped at
     held_out: list[list[float]]  # the policies' held-out losses per check, [checks][Z]
+    focus: dict[str, Any] | None  # what extraction.focus kept (kept_figures), or None
 
 
 class SkillTrainer:
@@ -227,6 +229,8 @@ class SkillTrainer:
             action_width=d.unit_actions.width, policy_snapshots=state.policy_snapshots,
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
+            focus=None if state.episode_mask is None else kept_figures(
+                state.episode_mask, episode_mass(read.weights(state.log_eta[:, :d.n]), d.episode)),
         )
 
     # -- saving --------------------------------------------------------------------------------
