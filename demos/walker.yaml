@@ -24,19 +24,21 @@ features:
     hind_right_foot_contact]
   history: 4
 networks:
-  # the quadruped demo's sizes: at three training seeds 174-179 s of training against 240-297 s
-  # at the defaults' (128x128 with 256x256 policies), both with focus: mode
+  # the quadruped demo's sizes: with focus: mode at 6,000 cloning steps and three training
+  # seeds, 140-179 s of training and every bar at 3 of 6 evaluations, against 240-297 s and 4
+  # of 6 at the defaults' sizes (128x128 with 256x256 policies)
   # (docs/results/2026-12-21-demos-on-one-recipe.md)
   hidden: [64, 64]
   policy_hidden: [128, 128]
 extraction:
   # each skill clones the episodes of one mode among its heaviest, one gait rather than the
-  # average of several, the same choice as the runner and quadruped demos: at three training
-  # seeds identifiability 1.00 and the closest pair of skills 0.19-0.35 offline standard
-  # deviations at all six evaluations, where cloning every weighted episode (the demo until
-  # 2026-12-21) kept no falls but left the closest pair at 0.03-0.17 and identifiability at
-  # 0.48-0.70 at one seed; one skill fell once in 10 episodes at one of the six
+  # average of several, the same choice as the runner and quadruped demos, for 12,000 steps:
+  # at three training seeds no falls in 300 episodes, identifiability 0.94-1.00, every skill
+  # at 0.84x the traces' speed or more, the closest pair of skills 0.247-0.36 offline
+  # standard deviations. At 6,000 steps a skill fell at one of six evaluations; cloning every weighted
+  # episode (the demo until 2026-12-21) left the closest pair at 0.03-0.17
   # (docs/results/2026-12-21-demos-on-one-recipe.md). The falling episodes (random play,
-  # this character's only terminals) are never among a skill's mode, so behaviour cloning
-  # needs no switch to leave them out.
+  # this character's only terminals) were never among a skill's mode at those seeds, so
+  # behaviour cloning needs no switch to leave them out.
   focus: mode
+  steps: 12000
