@@ -20,7 +20,6 @@ from npcskills.train.extraction import (
     episode_descriptors,
     heavier_side,
     heaviest,
-    kept_rows,
     one_mode,
 )
 
@@ -138,31 +137,3 @@ def test_train_logs_and_records_the_focus_and_not_without_it(tmp_path: Path) -> 
                 f"{', '.join(map(str, kept['episodes']))} of {kept['of']} episodes, "
                 f"holding {shares} of each skill's weight") in log
 
-
-def test_draw_kept_takes_each_skills_rows_from_its_kept_episodes_only(tmp_path: Path) -> None:
-    trainer, episode_ids = _trainer(tmp_path / "kept", extraction={"focus": "mode",
-                                                                   "draw": "kept"})
-    phase = trainer.phases["policy"]
-    bc_weights(trainer.context, trainer.state, None)
-    mask = trainer.state.episode_mask
-    assert mask is not None
-    episode = trainer.data.episode
-    for _ in range(3):
-        idx = phase._indices(trainer.state)
-        assert idx.shape == (mask.shape[0], trainer.config.optimiser.batch_size)
-        assert bool(torch.gather(mask, 1, episode[idx]).all())  # never a row it does not clone
-    # the draws cover every kept row of a skill, not a few of them
-    table, count = kept_rows(mask, episode, None)
-    assert [int(c) for c in count] == [int(mask[z, episode].sum()) for z in range(len(mask))]
-    seen = torch.cat([phase._indices(trainer.state) for _ in range(200)], dim=1)
-    for z in range(len(mask)):
-        assert set(seen[z].tolist()) == set(table[z, : count[z]].tolist())
-
-
-def test_draw_kept_needs_a_focus(tmp_path: Path) -> None:
-    import pytest
-
-    from npcskills.errors import UserError
-
-    with pytest.raises(UserError, match="needs a focus other than none"):
-        _trainer(tmp_path / "nofocus", extraction={"draw": "kept"})

@@ -17,16 +17,7 @@ from typing import Any
 
 from npcskills import characters
 from npcskills.algorithms import ALGORITHMS
-from npcskills.config.schema import (
-    ABSORBING_VALUES,
-    DRAW,
-    FOCUS,
-    KEPT,
-    LEAVE_OUT,
-    NONE,
-    WEIGHTS,
-    TrainConfig,
-)
+from npcskills.config.schema import ABSORBING_VALUES, FOCUS, LEAVE_OUT, WEIGHTS, TrainConfig
 from npcskills.data.minarifolder import minari_data_dir
 from npcskills.data.npyfolder import METADATA
 from npcskills.data.npz import check_is_zip
@@ -205,7 +196,6 @@ BOUNDS: dict[str, Bound] = {
     ),
     "extraction.weights": Bound("the two weightings behaviour cloning knows", choices=WEIGHTS),
     "extraction.focus": Bound("the selections behaviour cloning knows", choices=FOCUS),
-    "extraction.draw": Bound("where behaviour cloning draws its rows", choices=DRAW),
     "extraction.leave_out": Bound(
         "train.log says how many rows it takes out", choices=LEAVE_OUT,
     ),
@@ -297,11 +287,6 @@ def _check_combinations(config: TrainConfig) -> None:
         raise UserError(
             f"'experimental.imitation_weight' pins doi's weights; {config.algorithm} fixes "
             f"its own at {fixed:g}, so it would be ignored (got {x.imitation_weight!r})"
-        )
-    if config.extraction.draw == KEPT and config.extraction.focus == NONE:
-        raise UserError(
-            "'extraction.draw: kept' draws each skill's rows from the episodes "
-            "'extraction.focus' keeps, so it needs a focus other than none"
         )
     if x.disdain_beta > 0 and config.loop.discriminator_heads < 2:
         raise UserError(

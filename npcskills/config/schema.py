@@ -128,8 +128,6 @@ NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
 HEAVIEST, LIKELY, MODE = "heaviest", "likely", "mode"
 FOCUS = (NONE, HEAVIEST, LIKELY, MODE)
-ALL, KEPT = "all", "kept"
-DRAW = (ALL, KEPT)
 FITTED, EXACT = "fitted", "exact"
 ABSORBING_VALUES = (FITTED, EXACT)
 
@@ -161,12 +159,6 @@ class ExtractionConfig:
     one mode (split in two twice by each episode's mean and spread of observations and
     actions, the heavier side kept). Each aims at a single gait rather than the average of
     several (docs/method.md, "Policy extraction")."""
-    draw: str = ALL
-    """Where each step's rows are drawn from: ``all``, every row (a skill's rows outside the
-    episodes ``focus`` keeps weigh 0 in its loss); ``kept``, with ``focus`` set, each skill's
-    rows from its kept episodes alone, so that its whole minibatch counts (the same
-    objective up to a constant factor per skill, which Adam's per-parameter steps do not
-    see)."""
     leave_out: str = NONE
     """Rows behaviour cloning gives weight 0 after ``weights``: ``none``; or
     ``terminal_episodes``, every row of an episode that ends in a terminal, where a terminal

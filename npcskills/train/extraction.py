@@ -20,7 +20,6 @@ from torch import Tensor
 from npcskills.config.schema import (
     EPISODE,
     HEAVIEST,
-    KEPT,
     LIKELY,
     MODE,
     NONE,
@@ -88,22 +87,6 @@ def episode_mass(log_w: Tensor, episode: Tensor) -> Tensor:
     mass = torch.zeros(log_w.shape[0], count, dtype=torch.float64)
     mass.index_add_(1, episode, (log_w - top).exp().double())
     return mass / mass.sum(dim=1, keepdim=True)
-
-
-def kept_rows(mask: Tensor, episode: Tensor, rows: Tensor | None) -> tuple[Tensor, Tensor]:
-    """Each skill's rows in its kept episodes (``mask`` [Z, E]; among ``rows``, or every row
-    when None): [Z, K] row indices, each skill's padded with its last, and [Z] their counts.
-    A skill whose kept episodes hold none of ``rows`` is refused: it would have nothing to
-    clone."""
-    candidates = torch.arange(len(episode)) if rows is None else rows
-    per_skill = [candidates[mask[z, episode[candidates]]] for z in range(len(mask))]
-    count = torch.tensor([len(r) for r in per_skill])
-    if int(count.min()) == 0:
-        raise UserError("extraction.draw: kept: a skill's kept episodes hold none of the rows "
-                        "behaviour cloning trains on; set extraction.draw: all")
-    width = int(count.max())
-    table = torch.stack([torch.cat([r, r[-1:].expand(width - len(r))]) for r in per_skill])
-    return table, count
 
 
 def kept_figures(mask: Tensor, mass: Tensor) -> dict[str, Any]:
@@ -276,10 +259,6 @@ class PolicyPhase:
         self.focus_marks = (tuple(max(1, round(self.steps * f)) for f in FOCUS_FRACTIONS)
                             if extraction.focus == LIKELY else ())
         self.weights: Weights | None = None  # built at the phase's first step, not saved
-        self.draw_kept = extraction.draw == KEPT
-        # (the mask it was built from, [Z, K] rows padded with the last, [Z] counts); rebuilt
-        # when ``likely`` narrows the mask
-        self.kept: tuple[Tensor, Tensor, Tensor] | None = None
 
     def total(self) -> int:
         return self.steps
@@ -295,28 +274,13 @@ class PolicyPhase:
             self.weights = bc_weights(self.ctx, state, self.left_out)
         return self.weights
 
-    def _indices(self, state: TrainerState) -> Tensor:
-        """[Z, B] the step's rows: uniform over the rows BC trains on, or with
-        ``extraction.draw: kept`` uniform over each skill's rows in its kept episodes."""
-        ctx, z = self.ctx, self.ctx.config.skills
-        if self.draw_kept:
-            if self.kept is None or self.kept[0] is not state.episode_mask:
-                assert state.episode_mask is not None  # built with the weights
-                self.kept = (state.episode_mask, *kept_rows(state.episode_mask,
-                                                            ctx.data.episode, self.rows))
-            _, table, count = self.kept
-            u = torch.rand((z, ctx.config.optimiser.batch_size), generator=ctx.sample.generator)
-            pick = torch.minimum((u * count[:, None]).long(), count[:, None] - 1)  # [Z, B]
-            return torch.gather(table, 1, pick)
-        if self.rows is None:
-            return ctx.sample.indices(z, ctx.data.n)
-        return self.rows[ctx.sample.indices(z, len(self.rows))]
-
     def step(self, state: TrainerState) -> float:
         ctx = self.ctx
         z = ctx.config.skills
-        self._weights(state)  # builds the focus mask on the phase's first step
-        idx = self._indices(state)  # [Z, B]
+        if self.rows is None:
+            idx = ctx.sample.indices(z, ctx.data.n)  # [Z, B]
+        else:
+            idx = self.rows[ctx.sample.indices(z, len(self.rows))]  # [Z, B]
         policies = state.networks.policies
         log_prob = policies.log_prob(ctx.data.policy.of(idx), ctx.data.unit_actions.gather(idx))
         loss = -(self._weights(state)(idx) * log_prob).mean(dim=1).sum()

@@ -214,9 +214,10 @@ class SkillTrainer:
     @torch.no_grad()
     def outcome(self) -> Outcome:
         state, read, d = self.state, self.read, self.data
+        weights = read.weights(state.log_eta)  # [Z, R], once for the ratios and the focus
         return Outcome(
             algorithm=self.algorithm, n=d.n, absorbing=d.absorbing, log_count=d.log_count,
-            log_eta=state.log_eta, weights=read.weights(state.log_eta),
+            log_eta=state.log_eta, weights=weights,
             log_eta_expert=state.log_eta_expert, reward_expert=state.reward_expert,
             expert_state_rewards=read.expert_state_rewards(state),
             kl=read.kl(state), imitation_weights=state.ratio_weights,
@@ -230,7 +231,7 @@ class SkillTrainer:
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
             focus=None if state.episode_mask is None else kept_figures(
-                state.episode_mask, episode_mass(read.weights(state.log_eta[:, :d.n]), d.episode)),
+                state.episode_mask, episode_mass(weights[:, : d.n], d.episode)),
         )
 
     # -- saving --------------------------------------------------------------------------------
