@@ -15,12 +15,14 @@ import numpy as np
 import torch
 from test_bc_episode_weights import _rows, _trainer
 
+from npcskills.networks import TanhGaussianPolicies
 from npcskills.train.extraction import (
     bc_weights,
     episode_descriptors,
     heavier_side,
     heaviest,
     one_mode,
+    weighed_rows,
 )
 
 GROUP_A, GROUP_B = 8, 3  # episodes 0-7 and 8-10
@@ -137,3 +139,40 @@ def test_train_logs_and_records_the_focus_and_not_without_it(tmp_path: Path) -> 
                 f"{', '.join(map(str, kept['episodes']))} of {kept['of']} episodes, "
                 f"holding {shares} of each skill's weight") in log
 
+
+
+def test_weighed_rows_keep_every_weighted_row_with_its_weight_in_drawn_order() -> None:
+    idx = torch.tensor([[5, 1, 7, 3, 9], [2, 4, 6, 8, 0]])
+    w = torch.tensor([[0.0, 0.5, 0.0, 0.25, 0.0], [0.125, 0.0, 0.0, 0.0, 0.0]])
+    kept_idx, kept_w = weighed_rows(idx, w)
+    assert kept_idx.shape == (2, 2)  # the largest count of weighted rows, skill 0's
+    assert kept_idx[0].tolist() == [1, 3] and kept_w[0].tolist() == [0.5, 0.25]
+    assert kept_idx[1, 0] == 2 and kept_w[1].tolist() == [0.125, 0.0]  # padded with weight 0
+    none = weighed_rows(idx, torch.zeros(2, 5))
+    assert none[0].shape == (2, 1) and not none[1].any()
+
+
+def test_cloning_on_the_weighed_rows_has_the_full_batch_loss_and_gradient() -> None:
+    """The policy step's cut (extraction.PolicyPhase.step): the mean over all B drawn rows
+    and the sum over the weighed rows / B give the same loss and gradients, to float
+    rounding."""
+    torch.manual_seed(0)
+    z, b, obs_dim, act_dim, n = 3, 64, 6, 2, 400
+    obs, actions = torch.randn(n, obs_dim), torch.rand(n, act_dim) * 2 - 1
+    idx = torch.randint(0, n, (z, b))
+    w = torch.rand(z, b) * (torch.rand(z, b) < 0.15)
+    start = TanhGaussianPolicies(z, obs_dim, act_dim, [16, 16]).state_dict()
+    losses, grads = [], []
+    for cut in (False, True):
+        policies = TanhGaussianPolicies(z, obs_dim, act_dim, [16, 16])
+        policies.load_state_dict(start)
+        i, v = weighed_rows(idx, w) if cut else (idx, w)
+        log_prob = policies.log_prob(obs[i], actions[i])
+        loss = -((v * log_prob).sum(dim=1) / b).sum() if cut else -(v * log_prob).mean(1).sum()
+        loss.backward()
+        losses.append(float(loss))
+        grads.append([p.grad.clone() for p in policies.parameters() if p.grad is not None])
+    assert i.shape[1] < b // 2
+    assert abs(losses[0] - losses[1]) < 1e-6 * abs(losses[0])
+    for g0, g1 in zip(*grads):
+        torch.testing.assert_close(g0, g1, rtol=1e-5, atol=1e-7)

@@ -1,4 +1,4 @@
-"""benchmarks/policy_inputs.py and benchmarks/train_throughput.py on tiny sizes: they drive
+"""benchmarks/policy_inputs.py, train_throughput.py and bc_weighed_rows.py on tiny sizes: they drive
 the trainer's own steps (a refactor of the trainer that they no longer follow fails here,
 not in the next person's measurement)."""
 
@@ -11,6 +11,7 @@ from benchmark_import import benchmarks_importable
 from test_training import tiny
 
 with benchmarks_importable():
+    import bc_weighed_rows
     import policy_inputs
     import train_throughput
 
@@ -36,3 +37,10 @@ def test_train_throughput_times_both_variants_of_the_same_networks(tmp_path: Pat
     for name in ("value", "policy"):
         assert result[f"{name}_batched_steps_per_s"] > 0
         assert result[f"{name}_loop_steps_per_s"] > 0
+
+
+def test_bc_weighed_rows_times_the_cut_step_on_fewer_rows_than_drawn(tmp_path: Path) -> None:
+    result = bc_weighed_rows.measure(_config(tmp_path), None, 2, 1, (2, 1, 3))
+    assert result["skills"] == 3 and result["batch"] == 64
+    assert 0 < result["rows_per_step_median"] < 64
+    assert result["weighed_rows_steps_per_s"] > 0 and result["every_row_steps_per_s"] > 0

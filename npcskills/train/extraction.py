@@ -233,6 +233,21 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
     return weights
 
 
+def weighed_rows(idx: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
+    """Each skill's drawn rows ``idx`` [Z, B] and weights ``w`` [Z, B] cut to the rows that
+    weigh anything, in their drawn order, padded with rows of weight 0 to the largest such
+    count of any skill (at least 1): [Z, B'].
+
+    A row of weight 0 adds exactly 0 to the cloning loss and its gradient, so leaving it out
+    changes only the order of the float sums; with ``extraction.focus`` a skill's kept
+    episodes are a tenth of the rows or fewer, and the policy step does that much less
+    arithmetic (docs/method.md, "Policy extraction")."""
+    keep = w > 0
+    width = max(1, int(keep.sum(dim=1).max()))
+    order = torch.argsort((~keep).to(torch.uint8), dim=1, stable=True)[:, :width]
+    return torch.gather(idx, 1, order), torch.gather(w, 1, order)
+
+
 class PolicyPhase:
     """Weighted behaviour cloning for at most ``extraction.steps`` steps. With
     ``extraction.patience`` P > 0 the policies clone only the rows outside the held-out
@@ -281,9 +296,16 @@ class PolicyPhase:
             idx = ctx.sample.indices(z, ctx.data.n)  # [Z, B]
         else:
             idx = self.rows[ctx.sample.indices(z, len(self.rows))]  # [Z, B]
+        batch = idx.shape[1]
+        w = self._weights(state)(idx)
+        if state.episode_mask is not None:
+            idx, w = weighed_rows(idx, w)  # [Z, B'], B' <= B
         policies = state.networks.policies
         log_prob = policies.log_prob(ctx.data.policy.of(idx), ctx.data.unit_actions.gather(idx))
-        loss = -(self._weights(state)(idx) * log_prob).mean(dim=1).sum()
+        if state.episode_mask is None:
+            loss = -(w * log_prob).mean(dim=1).sum()
+        else:  # the same mean over the B drawn rows, the rows of weight 0 left out
+            loss = -((w * log_prob).sum(dim=1) / batch).sum()
         state.apply("policies", loss, ctx.config.optimiser.lr)
         return float(loss.detach()) / z
 
