@@ -20,11 +20,8 @@ ratios:
   # without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
   # about its budget (docs/results/2026-12-14-early-design-measurements.md)
   log_ratio_clip: 5.0
-extraction:
-  # each skill clones the episodes of one mode among its heaviest: at three training seeds
-  # every issue-8 bar at eval seeds 123 and 7 (worst skill 0.54 m/s, closest pair
-  # 0.254-0.39, no falls), where cloning its heaviest episodes (focus: heaviest) left a
-  # skill at 0.30 and 0.47 m/s at seed 1 and the closest pair at 0.19-0.20 at three of six
-  # (docs/results/2026-12-21-quadruped-clock-and-cadence.md), and cloning every weighted
-  # episode fell at every seed (docs/results/2026-12-21-profile-seeds-and-warnings.md)
-  focus: mode
+# extraction.focus is the default's (auto: mode for doi), each skill cloning one mode of its
+# heaviest episodes: at three training seeds every issue-8 bar at eval seeds 123 and 7, where
+# cloning its heaviest episodes (focus: heaviest) left a skill at 0.30 and 0.47 m/s at seed 1
+# (docs/results/2026-12-21-quadruped-clock-and-cadence.md), and cloning every weighted
+# episode fell at every seed (docs/results/2026-12-21-profile-seeds-and-warnings.md)

@@ -18,10 +18,8 @@ loop:
   outer_iterations: 12
 extraction:
   steps: 3000
-  # each skill clones the episodes of one mode among its heaviest, one route rather than the
-  # average of several, the same choice as the walker and quadruped demos: at three training
-  # seeds all 30 skill evaluations reach the goal in 8 of 10 episodes or more (28 in 9 of
-  # 10; with focus: heaviest, the demo until 2026-12-21, 30 in 9 of 10), blocked any-skill
-  # success 1.00 and identifiability 1.00 at all six
+  # each skill clones one mode of its heaviest episodes (extraction.focus: auto, the
+  # default, is mode for doi), one route rather than the average of several: at three
+  # training seeds all 30 skill evaluations reach the goal in 8 of 10 episodes or more,
+  # blocked any-skill success 1.00 and identifiability 1.00 at all six
   # (docs/results/2026-12-21-demos-on-one-recipe.md)
-  focus: mode

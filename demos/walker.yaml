@@ -31,14 +31,11 @@ networks:
   hidden: [64, 64]
   policy_hidden: [128, 128]
 extraction:
-  # each skill clones the episodes of one mode among its heaviest, one gait rather than the
-  # average of several, the same choice as the runner and quadruped demos, for 12,000 steps:
-  # at three training seeds no falls in 300 episodes, identifiability 0.94-1.00, every skill
-  # at 0.84x the traces' speed or more, the closest pair of skills 0.247-0.36 offline
-  # standard deviations. At 6,000 steps a skill fell at one of six evaluations; cloning every weighted
-  # episode (the demo until 2026-12-21) left the closest pair at 0.03-0.17
+  # each skill clones one mode of its heaviest episodes (extraction.focus: auto, the default,
+  # is mode for doi), one gait rather than the average of several, for 12,000 steps
+  # (6,000 by default): at 6,000 a skill fell at one of six evaluations, and cloning every
+  # weighted episode (the demo until 2026-12-21) left the closest pair at 0.03-0.17
   # (docs/results/2026-12-21-demos-on-one-recipe.md). The falling episodes (random play,
   # this character's only terminals) were never among a skill's mode at those seeds, so
   # behaviour cloning needs no switch to leave them out.
-  focus: mode
   steps: 12000

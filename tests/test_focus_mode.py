@@ -176,3 +176,16 @@ def test_cloning_on_the_weighed_rows_has_the_full_batch_loss_and_gradient() -> N
     assert abs(losses[0] - losses[1]) < 1e-6 * abs(losses[0])
     for g0, g1 in zip(*grads):
         torch.testing.assert_close(g0, g1, rtol=1e-5, atol=1e-7)
+
+
+def test_auto_focus_is_mode_for_doi_and_none_for_the_baselines_and_flat_configs() -> None:
+    from npcskills.config.loading import TrainConfig, config_from_dict
+
+    def config(**raw: object) -> TrainConfig:
+        return config_from_dict({"character": "runner", **raw})
+
+    assert config().extraction.focus == "auto" and config().focus_rule() == "mode"
+    assert [config(algorithm=a).focus_rule() for a in ("smodice", "bc")] == ["none", "none"]
+    assert config(extraction={"focus": "heaviest"}).focus_rule() == "heaviest"
+    # a config of the flat form meant every weighted row: it keeps meaning that
+    assert config(policy_steps=10).focus_rule() == "none"

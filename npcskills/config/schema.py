@@ -126,8 +126,8 @@ ROW, EPISODE = "row", "episode"
 WEIGHTS = (ROW, EPISODE)
 NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
-HEAVIEST, LIKELY, MODE = "heaviest", "likely", "mode"
-FOCUS = (NONE, HEAVIEST, LIKELY, MODE)
+AUTO, HEAVIEST, LIKELY, MODE = "auto", "heaviest", "likely", "mode"
+FOCUS = (AUTO, NONE, HEAVIEST, LIKELY, MODE)
 FITTED, EXACT = "fitted", "exact"
 ABSORBING_VALUES = (FITTED, EXACT)
 
@@ -151,8 +151,10 @@ class ExtractionConfig:
     ``ratios.log_ratio_clip``); ``episode``, its skill's mean weight over the row's episode,
     so a skill clones whole episodes in the shares its ratios give them (docs/method.md,
     "Policy extraction")."""
-    focus: str = NONE
-    """Which of a skill's episodes it clones: ``none``, all its weighted episodes;
+    focus: str = AUTO
+    """Which of a skill's episodes it clones: ``auto`` (the default), ``mode`` for doi and
+    ``none`` for smodice and bc, which clone every weighted row as their papers do;
+    ``none``, all its weighted episodes;
     ``heaviest``, its heaviest episodes that hold half its weight; ``likely``, twice during
     cloning (at 1/3 and 2/3 of the steps) the half of its weight whose episodes its policy
     explains best; ``mode``, of its heaviest episodes that hold 90% of its weight, those of
@@ -240,6 +242,12 @@ class TrainConfig:
     experimental: ExperimentalConfig = field(default_factory=ExperimentalConfig)
     """Mechanisms kept for experiments (off by default)."""
 
+    def focus_rule(self) -> str:
+        """The rule behaviour cloning keeps a skill's episodes by: ``extraction.focus``, or
+        for ``auto`` the algorithm's (``mode`` for doi, ``none`` for the baselines)."""
+        focus = self.extraction.focus
+        return focus if focus != AUTO else (MODE if self.algorithm == "doi" else NONE)
+
     def policy_layers(self) -> list[int]:
         """The skill policies' hidden sizes: ``networks.policy_hidden``, or ``hidden``."""
         net = self.networks
@@ -291,6 +299,7 @@ FLAT_KEYS: dict[str, tuple[str, Callable[[Any], Any] | None]] = {
 """Every key of the flat configs before the sections -> its place now (and how its value
 reads there: the two switches became choices)."""
 
-ADDED_SINCE_FLAT: dict[str, Any] = {"loop.settle_iterations": 0, "extraction.patience": 0}
+ADDED_SINCE_FLAT: dict[str, Any] = {"loop.settle_iterations": 0, "extraction.patience": 0,
+                                     "extraction.focus": NONE}
 """Keys added since the flat form, and the value that means what a flat config meant: a
 flat config (and every run directory that holds one) stops nowhere early."""

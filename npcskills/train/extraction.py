@@ -213,9 +213,9 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
             return read.weights(torch.gather(log_eta, 1, idx))
 
     episode = ctx.data.episode
-    if ctx.config.extraction.focus != NONE and state.episode_mask is None:
+    focus = ctx.config.focus_rule()
+    if focus != NONE and state.episode_mask is None:
         mass = episode_mass(read.weights(state.log_eta[:, :n]), episode)
-        focus = ctx.config.extraction.focus
         if focus == HEAVIEST:
             state.episode_mask = heaviest(mass)
         elif focus == MODE:
@@ -272,7 +272,7 @@ class PolicyPhase:
         selecting = ctx.config.experimental.policy_selection_episodes > 0
         self.snapshot_marks = snapshot_steps(self.steps) if selecting else ()
         self.focus_marks = (tuple(max(1, round(self.steps * f)) for f in FOCUS_FRACTIONS)
-                            if extraction.focus == LIKELY else ())
+                            if ctx.config.focus_rule() == LIKELY else ())
         self.weights: Weights | None = None  # built at the phase's first step, not saved
 
     def total(self) -> int:

@@ -94,7 +94,7 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
     if stopping is not None:
         summary["stopping"] = stopping
     if out.focus is not None:  # what each skill cloned (extraction.focus); absent for none
-        summary["focus"] = {"rule": config.extraction.focus, **out.focus}
+        summary["focus"] = {"rule": config.focus_rule(), **out.focus}
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
 
