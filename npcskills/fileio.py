@@ -61,7 +61,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except Exception as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         reason = os_error_reason(exc)
@@ -93,10 +93,17 @@ def short_path(path: object, keep: int = 100) -> str:
 
 def os_error_reason(exc: BaseException) -> str | None:
     """``"disk full or file size limit (File too large)"`` for an OSError of
-    :data:`WRITE_LIMITS`; None for any other error (a bug keeps its traceback)."""
-    if not isinstance(exc, OSError) or exc.errno not in WRITE_LIMITS:
-        return None
-    return f"{WRITE_LIMITS[exc.errno]} ({exc.strerror or os.strerror(exc.errno)})"
+    :data:`WRITE_LIMITS`, or for an error raised while one was being handled (torch.save's
+    zip writer, closing after the OSError of a write, raises ``RuntimeError: unexpected
+    pos``, the OSError its context); None for any other error (a bug keeps its traceback)."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        seen.add(id(cause))
+        if isinstance(cause, OSError) and cause.errno in WRITE_LIMITS:
+            return f"{WRITE_LIMITS[cause.errno]} ({cause.strerror or os.strerror(cause.errno)})"
+        cause = cause.__cause__ or cause.__context__
+    return None
 
 
 def inside(folder: Path, name: object, where: str) -> Path:

@@ -777,6 +777,30 @@ def test_ulimit_f_gives_one_line_and_keeps_what_was_there(
             assert (run / kept / p.name).read_bytes() == p.read_bytes(), p.name
 
 
+def test_a_checkpoint_past_the_file_size_limit_is_one_line_and_the_earlier_one_is_kept(
+    tmp_path: Path,
+) -> None:
+    """torch.save's zip writer answers a write's EFBIG by raising ``RuntimeError: unexpected
+    pos`` as it closes (the OSError its context); that is still the file system's limit."""
+    (tmp_path / "checkpoint.pt").write_bytes(b"earlier")
+    script = (
+        "import torch; from pathlib import Path; from npcskills import rundir\n"
+        "from npcskills.errors import UserError\n"
+        "try:\n"
+        "    rundir.save_checkpoint(Path('.'), rundir.Checkpoint("
+        "{'w': torch.zeros(200_000)}, 1.0, {}))\n"
+        "except UserError as exc:\n"
+        "    print(exc)\n"
+    )
+    result = subprocess.run(["bash", "-c", f"ulimit -f 60; {sys.executable} -c \"{script}\""],
+                            capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "cannot write it: disk full or file size limit (File too large)" in result.stdout
+    assert "(the earlier file is kept)" in result.stdout
+    assert (tmp_path / "checkpoint.pt").read_bytes() == b"earlier"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
 # -- issue 27: the latest-run search, links replaced by atomic writes ---------------------------
 def test_the_latest_run_search_skips_a_run_it_cannot_read_and_says_so(
     made: dict[str, Path], tmp_path: Path, run_cli: Run, monkeypatch: pytest.MonkeyPatch
