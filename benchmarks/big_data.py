@@ -11,6 +11,7 @@ full-dataset passes (timed apart, as rows/s) do not enter it.
 
     python benchmarks/big_data.py                  # 10M mapped vs 1M .npz
     python benchmarks/big_data.py --rows 200000 --baseline-rows 100000   # a quick check
+    python benchmarks/big_data.py --focus none     # as the runs before 2026-12-21 cloned
 
 Goal (issue 10): peak RssAnon <= 2.5 GB at 10M, gradient steps/s within 25% of the
 in-memory run.
@@ -212,6 +213,10 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=10_000_000)
     parser.add_argument("--baseline-rows", type=int, default=1_000_000)
     parser.add_argument("--dir", default="/tmp")
+    parser.add_argument("--focus", default="auto",
+                        help="extraction.focus of both runs (default %(default)s, the trainer's "
+                        "default; a flat config alone would mean none, as these runs did until "
+                        "2026-12-21)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -219,6 +224,8 @@ def main() -> None:
         return
     import yaml
 
+    if not Path(args.dir).is_dir():
+        parser.error(f"--dir {args.dir}: not a folder (the data is written there)")
     work = Path(tempfile.mkdtemp(prefix="npcskills-big-data-", dir=args.dir))
     try:
         t = time.perf_counter()
@@ -231,7 +238,8 @@ def main() -> None:
             config = work / f"{name}.yaml"
             config.write_text(yaml.safe_dump(
                 CONFIG | {"data": {"dataset": dataset, "traces": "traces.npz"},
-                          "expert_features": [f"f{i}" for i in range(12)]}))
+                          "expert_features": [f"f{i}" for i in range(12)],
+                          "extraction": {"focus": args.focus}}))
             results[name] = run_child(config)
         mapped, memory = results["memory_mapped"], results["in_memory_npz"]
         ratio = mapped["gradient_steps_per_s_median"] / memory["gradient_steps_per_s_median"]
@@ -245,6 +253,7 @@ def main() -> None:
             "goal": {"peak_rss_anon_gb_max": RSS_GOAL_GB, "steps_ratio_min": STEPS_GOAL},
             "met": {"rss": mapped["peak_rss_anon_gb"] <= RSS_GOAL_GB,
                     "steps": ratio >= STEPS_GOAL},
+            "focus": args.focus,
             "cpu_count": os.cpu_count(),
         }, indent=2))
     finally:
