@@ -18,11 +18,9 @@ from test_bc_episode_weights import _rows, _trainer
 from npcskills.networks import TanhGaussianPolicies
 from npcskills.train.extraction import (
     bc_weights,
-    distinct_modes,
     episode_descriptors,
     heavier_side,
     heaviest,
-    mode_leaves,
     one_mode,
     weighed_rows,
 )
@@ -71,49 +69,6 @@ def test_one_mode_is_deterministic_and_keeps_at_least_one_episode() -> None:
     lone = torch.zeros(1, GROUP_A + GROUP_B, dtype=torch.float64)
     lone[0, 4] = 1.0
     assert one_mode(lone, x).nonzero().tolist() == [[0, 4]]
-
-
-def test_mode_leaves_cover_every_point_once_and_the_first_is_the_mode() -> None:
-    x, mass = _descriptors(), _mass()
-    leaves = mode_leaves(x, mass[0], 2)
-    assert 2 <= len(leaves) <= 4 and all(len(leaf) for leaf in leaves)
-    assert sorted(torch.cat(leaves).tolist()) == list(range(GROUP_A + GROUP_B))
-    assert set(leaves[0].tolist()) <= set(range(GROUP_A))  # the heavier group's side
-    assert mode_leaves(x[:1], mass[0, :1], 2)[0].tolist() == [0]
-
-
-def _clash() -> tuple[torch.Tensor, torch.Tensor]:
-    """Three groups of episodes 6 apart: A (0-7), B (8 alone) and C (9-12). Skill 0 weighs only
-    episode 8; skill 1 weighs it most (0.6) and group C next (0.1 an episode); skill 2 only
-    group A. Mode gives skills 0 and 1 the same episode."""
-    generator = torch.Generator().manual_seed(0)
-    x = 0.3 * torch.randn(13, 4, generator=generator, dtype=torch.float64)
-    x[8, 0] += 6.0
-    x[9:, 1] += 6.0
-    mass = torch.zeros(3, 13, dtype=torch.float64)
-    mass[0, 8] = 1.0
-    mass[1, 8], mass[1, 9:] = 0.6, 0.1
-    mass[2, :GROUP_A] = 1 / GROUP_A
-    return x, mass
-
-
-def test_distinct_modes_moves_the_skill_that_loses_least_off_a_shared_mode() -> None:
-    x, mass = _clash()
-    mode = one_mode(mass, x)
-    assert mode[0].nonzero().tolist() == [[8]] and mode[1].nonzero().tolist() == [[8]]
-    keep = distinct_modes(mass, x)
-    assert keep[0].nonzero().tolist() == [[8]]  # skill 0 has nowhere else to go
-    assert keep[1].any() and set(keep[1].nonzero()[:, 0].tolist()) <= {9, 10, 11, 12}
-    assert torch.equal(keep[2], mode[2])  # no clash, no change
-    assert torch.equal(distinct_modes(mass, x), keep)  # deterministic
-
-
-def test_distinct_modes_is_mode_without_a_clash_and_keeps_a_clash_none_can_leave() -> None:
-    x, mass = _descriptors(), _mass()
-    assert torch.equal(distinct_modes(mass, x), one_mode(mass, x))
-    same = torch.zeros(2, GROUP_A + GROUP_B, dtype=torch.float64)
-    same[:, 4] = 1.0  # both skills on one episode: neither can move, both keep it
-    assert distinct_modes(same, x).nonzero().tolist() == [[0, 4], [1, 4]]
 
 
 def test_episode_descriptors_are_standardised_means_and_spreads(tmp_path: Path) -> None:
@@ -167,7 +122,7 @@ def test_train_logs_and_records_the_focus_and_not_without_it(tmp_path: Path) -> 
 
     from npcskills.train.lifecycle import train
 
-    for focus in ("mode", "distinct", "none"):
+    for focus in ("mode", "none"):
         raw = tiny(tmp_path / "cache", extraction={"steps": 5, "focus": focus})
         (tmp_path / f"{focus}.yaml").write_text(json.dumps(raw))
         run = tmp_path / f"run-{focus}"
@@ -177,10 +132,10 @@ def test_train_logs_and_records_the_focus_and_not_without_it(tmp_path: Path) -> 
             assert "focus" not in summary and "extraction.focus" not in log
             continue
         kept = summary["focus"]
-        assert kept["rule"] == focus and len(kept["episodes"]) == summary["skills"]
+        assert kept["rule"] == "mode" and len(kept["episodes"]) == summary["skills"]
         assert json.loads((run / "summary.json").read_text())["focus"] == kept
         shares = ", ".join(f"{s:.0%}" for s in kept["weight_share"])
-        assert (f"behaviour cloning (extraction.focus: {focus}): the skills cloned "
+        assert (f"behaviour cloning (extraction.focus: mode): the skills cloned "
                 f"{', '.join(map(str, kept['episodes']))} of {kept['of']} episodes, "
                 f"holding {shares} of each skill's weight") in log
 

@@ -126,8 +126,8 @@ ROW, EPISODE = "row", "episode"
 WEIGHTS = (ROW, EPISODE)
 NONE, TERMINAL_EPISODES = "none", "terminal_episodes"
 LEAVE_OUT = (NONE, TERMINAL_EPISODES)
-AUTO, HEAVIEST, LIKELY, MODE, DISTINCT = "auto", "heaviest", "likely", "mode", "distinct"
-FOCUS = (AUTO, NONE, HEAVIEST, LIKELY, MODE, DISTINCT)
+AUTO, HEAVIEST, LIKELY, MODE = "auto", "heaviest", "likely", "mode"
+FOCUS = (AUTO, NONE, HEAVIEST, LIKELY, MODE)
 FITTED, EXACT = "fitted", "exact"
 ABSORBING_VALUES = (FITTED, EXACT)
 
@@ -159,10 +159,8 @@ class ExtractionConfig:
     cloning (at 1/3 and 2/3 of the steps) the half of its weight whose episodes its policy
     explains best; ``mode``, of its heaviest episodes that hold 90% of its weight, those of
     one mode (split in two twice by each episode's mean and spread of observations and
-    actions, the heavier side kept); ``distinct``, ``mode`` unless two skills' modes share
-    most of either's weight, where the skill that loses least moves to another of its
-    modes. Each aims at a single gait rather than the average of several (docs/method.md,
-    "Policy extraction")."""
+    actions, the heavier side kept). Each aims at a single gait rather than the average of
+    several (docs/method.md, "Policy extraction")."""
     leave_out: str = NONE
     """Rows behaviour cloning gives weight 0 after ``weights``: ``none``; or
     ``terminal_episodes``, every row of an episode that ends in a terminal, where a terminal

@@ -18,7 +18,6 @@ import torch
 from torch import Tensor
 
 from npcskills.config.schema import (
-    DISTINCT,
     EPISODE,
     HEAVIEST,
     LIKELY,
@@ -162,94 +161,20 @@ def heavier_side(x: Tensor, w: Tensor, iterations: int = 100) -> Tensor:
     return side == heavy
 
 
-def mode_leaves(x: Tensor, w: Tensor, splits: int) -> list[Tensor]:
-    """The leaves of splitting the points ``x`` [M, F] (weights ``w`` [M]) in two ``splits``
-    times, every side split again (at most 2^splits index tensors into ``x``, none empty).
-    The first is the mode: the heavier side at every split."""
-    if splits == 0 or len(x) < 2:
-        return [torch.arange(len(x))]
-    side = heavier_side(x, w)
-    out = []
-    for part in (torch.nonzero(side)[:, 0], torch.nonzero(~side)[:, 0]):
-        if len(part):
-            out += [part[leaf] for leaf in mode_leaves(x[part], w[part], splits - 1)]
-    return out
-
-
-def skill_leaves(mass: Tensor, descriptors: Tensor) -> list[list[Tensor]]:
-    """For each skill, :func:`mode_leaves` (episode indices) of its heaviest episodes holding
-    MODE_SHARE of its weight, split MODE_SPLITS times by their descriptors [E, F]."""
-    keep = heaviest(mass, MODE_SHARE)
-    out = []
-    for z in range(len(mass)):
-        idx = torch.nonzero(keep[z])[:, 0]
-        out.append([idx[leaf] for leaf in mode_leaves(descriptors[idx], mass[z, idx],
-                                                      MODE_SPLITS)])
-    return out
-
-
-def _mask(leaves: list[list[Tensor]], pick: list[int], episodes: int) -> Tensor:
-    out = torch.zeros(len(leaves), episodes, dtype=torch.bool)
-    for z, skill in enumerate(leaves):
-        out[z, skill[pick[z]]] = True
-    return out
-
-
 def one_mode(mass: Tensor, descriptors: Tensor) -> Tensor:
     """[Z, E] bool: each skill's episodes of one mode, by their descriptors [E, F]: the
     heaviest episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the
     heavier side kept each time (at least one episode)."""
-    leaves = skill_leaves(mass, descriptors)
-    return _mask(leaves, [0] * len(leaves), mass.shape[1])
-
-
-CLASH_SHARE = 0.5
-"""``extraction.focus: distinct``: two skills' modes clash when the episodes they share hold
-this share of either skill's weight on its mode (most of what one of them clones)."""
-
-
-def distinct_modes(mass: Tensor, descriptors: Tensor) -> Tensor:
-    """[Z, E] bool: :func:`one_mode`'s episodes for each skill, unless two skills' modes
-    clash (the episodes they share hold CLASH_SHARE of either's weight on its mode). Then,
-    of the skills in a clash, the one that loses the least of its weight moves to its
-    heaviest other leaf (:func:`skill_leaves`) that clashes with no other skill's, until no
-    clash is left or no skill in one can move (a skill never goes back to a leaf it left, so
-    this ends). Without it two skills whose ratios weigh one player most both clone that
-    player, where the lighter one's weight holds another as well (docs/method.md, "Policy
-    extraction")."""
-    leaves = skill_leaves(mass, descriptors)
-    masks = [[torch.zeros(mass.shape[1], dtype=torch.bool).index_fill_(0, leaf, True)
-              for leaf in skill] for skill in leaves]
-    held = [[float(mass[z, leaf].sum()) for leaf in skill] for z, skill in enumerate(leaves)]
-    pick = [0] * len(leaves)
-    left: list[set[int]] = [set() for _ in leaves]
-
-    def shared(z: int, leaf: int, other: Tensor) -> float:
-        return float(mass[z, leaves[z][leaf]][other[leaves[z][leaf]]].sum()) / max(held[z][leaf],
-                                                                              1e-300)
-
-    def clashes(z: int, leaf: int) -> bool:
-        for o in range(len(leaves)):
-            if o != z and (shared(z, leaf, masks[o][pick[o]]) >= CLASH_SHARE
-                           or shared(o, pick[o], masks[z][leaf]) >= CLASH_SHARE):
-                return True
-        return False
-
-    while True:
-        moves = []
-        for z in range(len(leaves)):
-            if not clashes(z, pick[z]):
-                continue
-            free = [j for j in range(len(leaves[z]))
-                    if j != pick[z] and j not in left[z] and not clashes(z, j)]
-            if free:
-                best = max(free, key=lambda j: held[z][j])
-                moves.append((held[z][pick[z]] - held[z][best], z, best))
-        if not moves:
-            return _mask(leaves, pick, mass.shape[1])
-        _, z, best = min(moves)
-        left[z].add(pick[z])
-        pick[z] = best
+    keep = heaviest(mass, MODE_SHARE)
+    for z in range(len(mass)):
+        for _ in range(MODE_SPLITS):
+            idx = torch.nonzero(keep[z])[:, 0]
+            if len(idx) < 2:
+                break
+            side = heavier_side(descriptors[idx], mass[z, idx])
+            keep[z] = False
+            keep[z, idx[side]] = True
+    return keep
 
 
 def likelier_half(loglik: Tensor, mass: Tensor, mask: Tensor) -> Tensor:
@@ -293,10 +218,9 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
         mass = episode_mass(read.weights(state.log_eta[:, :n]), episode)
         if focus == HEAVIEST:
             state.episode_mask = heaviest(mass)
-        elif focus in (MODE, DISTINCT):
+        elif focus == MODE:
             descriptors = episode_descriptors(ctx.data, ctx.config.optimiser.chunk_size)
-            rule = one_mode if focus == MODE else distinct_modes
-            state.episode_mask = rule(mass, descriptors)
+            state.episode_mask = one_mode(mass, descriptors)
         else:
             state.episode_mask = torch.ones(mass.shape, dtype=torch.bool)
 
