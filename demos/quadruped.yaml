@@ -21,8 +21,8 @@ ratios:
   # about its budget (docs/results/2026-12-14-early-design-measurements.md)
   log_ratio_clip: 5.0
 # extraction.focus is the default's (auto: mode for doi), each skill cloning one mode of its
-# heaviest episodes: at three training seeds no falls in 300 episodes and identifiability 1.00,
-# every issue-8 bar at 3 to 6 of six evaluations by the float order of cloning alone
+# heaviest episodes: at three training seeds and three float orders of cloning, no falls and
+# identifiability 0.94-1.00, every issue-8 bar at 3 to 6 of six evaluations by the float order
 # (docs/results/2026-12-21-weighed-rows-and-default-focus.md), where cloning its heaviest
 # episodes (focus: heaviest) left a skill at 0.30 and 0.47 m/s at seed 1
 # (docs/results/2026-12-21-quadruped-clock-and-cadence.md), and cloning every weighted
