@@ -11,7 +11,8 @@ networks:
   # 6 inputs and 2 actions: at three training seeds these sizes reach the goal in 9 of 10
   # episodes or more in all 30 skill evaluations (with 128x128 policies: 8 of 10 or more in
   # 28), identifiability 1.00 at all six, the same ratios, and less CPU
-  # (docs/results/2026-12-21-demo-sizes-and-costs.md)
+  # (docs/results/2026-12-21-demo-sizes-and-costs.md); on another CPU 8 of 10 or more in
+  # all 30 (docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)
   hidden: [64, 64]
   policy_hidden: [64, 64]
 loop:

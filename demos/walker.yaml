@@ -3,6 +3,9 @@
 # have no such column). Every key not here takes its default. What this config measured, and
 # what each setting was chosen against: docs/results/2026-12-15-walker-demo-config.md.
 character: walker
+# at the default epsilon of 1 two skills clone one player or two nearby ones: every bar at 0
+# of six evaluations at three training seeds, against 4 of 6 at 1.5
+# (docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)
 epsilon: 1.5
 data:
   episodes: 150
