@@ -71,6 +71,17 @@ def test_one_mode_is_deterministic_and_keeps_at_least_one_episode() -> None:
     assert one_mode(lone, x).nonzero().tolist() == [[0, 4]]
 
 
+def test_one_mode_drops_light_episodes_that_the_splits_cannot_tell_apart() -> None:
+    """Every episode sits at one point (no split can part them). Episodes 5-8 are among the
+    heaviest holding 90% of the weight, but each holds under a tenth of the heaviest kept
+    episode's weight: they go; episode 4, at 0.125 of it, stays."""
+    mass = torch.tensor([[0.2] * 4 + [0.025] + [0.015] * 4 + [0.005] * 23], dtype=torch.float64)
+    x = torch.zeros(mass.shape[1], 4, dtype=torch.float64)
+    assert heaviest(mass, 0.9)[0, :9].all()  # the light ones are among the heaviest
+    kept = one_mode(mass, x)[0]
+    assert kept.nonzero()[:, 0].tolist() == [0, 1, 2, 3, 4]
+
+
 def test_episode_descriptors_are_standardised_means_and_spreads(tmp_path: Path) -> None:
     trainer, episode_ids = _trainer(tmp_path / "desc")
     data = trainer.data

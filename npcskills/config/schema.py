@@ -159,8 +159,9 @@ class ExtractionConfig:
     cloning (at 1/3 and 2/3 of the steps) the half of its weight whose episodes its policy
     explains best; ``mode``, of its heaviest episodes that hold 90% of its weight, those of
     one mode (split in two twice by each episode's mean and spread of observations and
-    actions, the heavier side kept). Each aims at a single gait rather than the average of
-    several (docs/method.md, "Policy extraction")."""
+    actions, the heavier side kept), less its episodes that hold under a tenth of its heaviest
+    kept episode's weight. Each aims at a single gait rather than the average of several
+    (docs/method.md, "Policy extraction")."""
     leave_out: str = NONE
     """Rows behaviour cloning gives weight 0 after ``weights``: ``none``; or
     ``terminal_episodes``, every row of an episode that ends in a terminal, where a terminal

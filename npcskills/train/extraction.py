@@ -114,6 +114,13 @@ MODE_SHARE = 0.9
 share of a skill's weight."""
 MODE_SPLITS = 2
 """... and splits them in two (keeping the heavier side) this many times."""
+MODE_LIGHT = 0.1
+"""... then drops the kept episodes that hold under this share of the heaviest kept one's
+weight. A weighted 2-means cannot split off points whose weight is near 0, so a few light
+episodes of another player ride along with the mode; on HalfCheetah 8 episodes of a player
+that barely moves (7% of a skill's kept weight, 17 times lighter each) beside 6 of one that
+runs made the clone stand still, and without them it runs
+(docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)."""
 
 
 @torch.no_grad()
@@ -164,7 +171,8 @@ def heavier_side(x: Tensor, w: Tensor, iterations: int = 100) -> Tensor:
 def one_mode(mass: Tensor, descriptors: Tensor) -> Tensor:
     """[Z, E] bool: each skill's episodes of one mode, by their descriptors [E, F]: the
     heaviest episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the
-    heavier side kept each time (at least one episode)."""
+    heavier side kept each time, less those under MODE_LIGHT of the heaviest kept episode's
+    weight (at least one episode)."""
     keep = heaviest(mass, MODE_SHARE)
     for z in range(len(mass)):
         for _ in range(MODE_SPLITS):
@@ -174,6 +182,8 @@ def one_mode(mass: Tensor, descriptors: Tensor) -> Tensor:
             side = heavier_side(descriptors[idx], mass[z, idx])
             keep[z] = False
             keep[z, idx[side]] = True
+        idx = torch.nonzero(keep[z])[:, 0]
+        keep[z, idx[mass[z, idx] < MODE_LIGHT * mass[z, idx].max()]] = False
     return keep
 
 
