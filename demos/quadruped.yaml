@@ -20,6 +20,7 @@ ratios:
   # without a clip one skill's ratios concentrated on a few samples and its KL kept swinging
   # about its budget (docs/results/2026-12-14-early-design-measurements.md); without it at
   # the demo's other settings every bar held at 0 of six evaluations, against 3 of 6 with it
+  # (both before the mode's light-episode trim; with it 4 of 6)
   # (docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)
   log_ratio_clip: 5.0
 # extraction.focus is the default's (auto: mode for doi), each skill cloning one mode of its

@@ -4,7 +4,8 @@
 # what each setting was chosen against: docs/results/2026-12-15-walker-demo-config.md.
 character: walker
 # at the default epsilon of 1 two skills clone one player or two nearby ones: every bar at 0
-# of six evaluations at three training seeds, against 4 of 6 at 1.5
+# of six evaluations at three training seeds, against 4 of 6 at 1.5 (both before the mode's
+# light-episode trim, which leaves 1.5 at 4 of 6)
 # (docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)
 epsilon: 1.5
 data:
