@@ -20,6 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from npcskills.networks import EnsembleMLP, TanhGaussianPolicies
+from npcskills.train.adam import Adam
 
 
 @dataclass
@@ -46,7 +47,7 @@ OPTIONAL: dict[str, Any] = {"mu_scale": None, "policy_snapshots": {}, "feasible_
 @dataclass
 class TrainerState:
     networks: Networks  # saved as "modules": each network's state_dict
-    optimizers: dict[str, torch.optim.Optimizer]  # one Adam per network, by its name
+    optimizers: dict[str, Adam]  # one Adam per network, by its name
     generator: torch.Generator  # every minibatch draw; saved as its state
     phase: str  # the phase in progress, or "done"
     step: int  # gradient steps done in the phase (in the loop: in the iteration)
@@ -130,7 +131,7 @@ def initial_state(
     mu = torch.full((skills,), float(mu_init))
     return TrainerState(
         networks=networks,
-        optimizers={name: torch.optim.Adam(module.parameters(), lr=lr)
+        optimizers={name: Adam(module.parameters(), lr=lr)
                     for name, module in networks.named().items()},
         generator=torch.Generator().manual_seed(seed + 1),
         phase=first_phase, step=0, iteration=0,
