@@ -395,6 +395,8 @@ def _log_closing_warnings(summary: dict[str, Any], out: Outcome, config: TrainCo
             f"{', '.join(str(e) for e in focus['episodes'])} of {focus['of']} episodes, "
             f"holding {', '.join(f'{s:.0%}' for s in focus['weight_share'])} of each "
             "skill's weight")
+    for line in summary["unlike_expert"]:
+        log(line, warn=True)
     if summary.get("expert_indistinct"):
         log(summary["expert_indistinct"], warn=True)
     for line in summary["terminal_diagnostics"]["warnings"]:

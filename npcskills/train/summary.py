@@ -20,11 +20,21 @@ from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
+from npcskills.train.extraction import episode_mass
 from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
 
 COVERAGE_ACCURACY = 0.99
 """Expert-vs-offline accuracy at or above which the traces count as not covered."""
+UNLIKE_EXPERT_SD = 0.75
+"""A skill whose cloned episodes' mean of an expert feature lies this many standard
+deviations of the offline data or more from the traces' mean gets a warning line
+(``unlike_expert``): the play its policy copies does not do what the expert does. Measured
+(docs/results/2026-12-25-skills-that-clone-play-unlike-the-expert.md): the shipped demos'
+skills at three training seeds 0.37 at most (the walker's quick-steps clones, faster than
+the traces); of the body suite's HalfCheetah skills at three seeds, six of the seven below
+0.7x the expert's speed 0.89-1.43 (the seventh 0.22, a blend of two running players), those
+at 0.7x or more 0.28 at most but one at 0.84x that clones mostly random play (1.30)."""
 
 
 def inputs_of(data: PreparedData) -> dict[str, str]:
@@ -137,22 +147,73 @@ def _singling(data: PreparedData, log_eta_expert: np.ndarray) -> dict[str, Any] 
 
 def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, Any]:
     """Each skill's weighted means of the diversity and the expert features (its style and
-    its imitation), and the expert traces' own means."""
+    its imitation), the expert traces' own means, and the means of the expert features over
+    the episodes each skill's policy clones, with a warning line for each skill whose
+    cloned episodes are far from the traces in them."""
     eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
     eta /= eta.mean(axis=1, keepdims=True)  # in place: a second [Z, N] is 200 MB at 10M rows
     means = weighted_column_means(eta, data.dataset.observations)  # [Z, D]
+    names, columns = data.expert_features, data.expert_columns
 
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
 
-    expert = data.traces.columns(list(data.expert_features)).mean(axis=0)
+    expert = {name: float(v) for name, v in
+              zip(names, data.traces.columns(list(names)).mean(axis=0))}
+    cloned = cloned_episode_means(out, data.dataset.observations, columns)
+    cloned_means = [dict(zip(names, (float(v) for v in row))) for row in cloned]
+    spread = {name: float(data.obs_std[col]) for name, col in zip(names, columns)}
     return {
         "style": [named(z, data.diversity_features, data.diversity_columns)
                   for z in range(config.skills)],
-        "expert_feature_means": [named(z, data.expert_features, data.expert_columns)
-                                 for z in range(config.skills)],
-        "expert_traces_means": {name: float(v) for name, v in zip(data.expert_features, expert)},
+        "expert_feature_means": [named(z, names, columns) for z in range(config.skills)],
+        "expert_traces_means": expert,
+        "cloned_expert_feature_means": cloned_means,
+        "unlike_expert": unlike_expert(cloned_means, expert, spread, config.epsilon),
     }
+
+
+def cloned_episode_means(out: Outcome, raw: np.ndarray, columns: np.ndarray,
+                         chunk: int = 1 << 16) -> np.ndarray:
+    """[Z, C] the ``columns`` of the episodes each skill clones (``out.episode_mask``; all
+    without a focus): every episode's own mean, weighted by its share of the skill's weight.
+    Episode means, not the rows' weighted mean: which players' play a policy copies, not
+    where within their episodes its ratios lean (the runner's lean towards the start, where
+    goal_dx is large). ``raw`` (N, D) is read once, in blocks."""
+    episode = out.episode.numpy()
+    count = int(episode.max()) + 1
+    total = np.zeros((count, len(columns)))
+    for start in range(0, len(raw), chunk):
+        block = np.asarray(raw[start : start + chunk], dtype=np.float64)
+        for j, col in enumerate(columns):
+            total[:, j] += np.bincount(episode[start : start + chunk], weights=block[:, col],
+                                       minlength=count)
+    own = total / np.bincount(episode, minlength=count).clip(min=1)[:, None]
+    mass = episode_mass(out.weights[:, : out.n], out.episode).numpy()  # [Z, E]
+    if out.episode_mask is not None:
+        mass = mass * out.episode_mask.numpy()
+    result: np.ndarray = (mass @ own) / np.maximum(mass.sum(axis=1), 1e-300)[:, None]
+    return result
+
+
+def unlike_expert(cloned: list[dict[str, float]], traces: dict[str, float],
+                  spread: dict[str, float], epsilon: float) -> list[str]:
+    """One warning line per skill whose cloned rows' mean of some expert feature lies
+    :data:`UNLIKE_EXPERT_SD` offline standard deviations (``spread``) or more from the
+    traces' mean, naming the farthest feature and what to try."""
+    lines = []
+    for z, means in enumerate(cloned):
+        off = {name: (means[name] - traces[name]) / spread[name] for name in traces}
+        name = max(off, key=lambda f: abs(off[f]))
+        if abs(off[name]) >= UNLIKE_EXPERT_SD:
+            lines.append(
+                f"skill {z} clones play unlike the expert's: its episodes' {name} averages "
+                f"{means[name]:.3g} against the traces' {traces[name]:.3g}, "
+                f"{abs(off[name]):.2f} standard deviations of the offline data away (warned "
+                f"from {UNLIKE_EXPERT_SD:g}), so its policy is unlikely to do what the expert "
+                f"does; try a smaller epsilon (it is {epsilon:g}), richer features.expert, or "
+                "more expert-like episodes in the data")
+    return lines
 
 
 @torch.no_grad()

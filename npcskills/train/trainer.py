@@ -101,6 +101,8 @@ class Outcome:
     stopped: dict[str, int]  # phase -> the iteration (loop) or step (policy) it stopped at
     held_out: list[list[float]]  # the policies' held-out losses per check, [checks][Z]
     focus: dict[str, Any] | None  # what extraction.focus kept (kept_figures), or None
+    episode_mask: Tensor | None  # [Z, E] the episodes each skill cloned; None: all
+    episode: Tensor  # [N] each offline row's episode, 0..E-1 (the mask's columns)
 
 
 class SkillTrainer:
@@ -232,6 +234,7 @@ class SkillTrainer:
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
             focus=None if state.episode_mask is None else kept_figures(
                 state.episode_mask, episode_mass(weights[:, : d.n], d.episode)),
+            episode_mask=state.episode_mask, episode=d.episode,
         )
 
     # -- saving --------------------------------------------------------------------------------
