@@ -41,7 +41,8 @@ def test_the_line_names_the_farthest_feature_and_what_to_try() -> None:
     lines = unlike_expert([near, far], traces, spread, epsilon=1.0)
     assert len(lines) == 1 and lines[0].startswith("skill 1 clones play unlike the expert's")
     assert "vx averages 0.1 against the traces' 1, 1.80 standard deviations" in lines[0]
-    assert "smaller epsilon (it is 1)" in lines[0] and "\n" not in lines[0]
+    assert "at epsilon 1, " in lines[0] and "richer features.expert" in lines[0]
+    assert "\n" not in lines[0]
     assert unlike_expert([far], traces, {"vx": 10.0, "goal_dx": 10.0}, 1.0) == []
 
 

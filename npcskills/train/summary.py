@@ -27,9 +27,10 @@ from npcskills.train.trainer import Outcome
 COVERAGE_ACCURACY = 0.99
 """Expert-vs-offline accuracy at or above which the traces count as not covered."""
 UNLIKE_EXPERT_SD = 0.75
-"""A skill whose cloned episodes' mean of an expert feature lies this many standard
-deviations of the offline data or more from the traces' mean gets a warning line
-(``unlike_expert``): the play its policy copies does not do what the expert does. Measured
+"""A skill whose cloned episodes' mean of an expert feature (each episode's own mean,
+weighted by its share of the skill's weight) lies this many standard deviations of the
+offline data or more from the traces' mean gets a warning line (``unlike_expert``): the play
+its policy copies does not do what the expert does. Measured
 (docs/results/2026-12-25-skills-that-clone-play-unlike-the-expert.md): the shipped demos'
 skills at three training seeds 0.37 at most (the walker's quick-steps clones, faster than
 the traces); of the body suite's HalfCheetah skills at three seeds, six of the seven below
@@ -210,9 +211,9 @@ def unlike_expert(cloned: list[dict[str, float]], traces: dict[str, float],
                 f"skill {z} clones play unlike the expert's: its episodes' {name} averages "
                 f"{means[name]:.3g} against the traces' {traces[name]:.3g}, "
                 f"{abs(off[name]):.2f} standard deviations of the offline data away (warned "
-                f"from {UNLIKE_EXPERT_SD:g}), so its policy is unlikely to do what the expert "
-                f"does; try a smaller epsilon (it is {epsilon:g}), richer features.expert, or "
-                "more expert-like episodes in the data")
+                f"from {UNLIKE_EXPERT_SD:g}) at epsilon {epsilon:g}, so its policy is unlikely "
+                "to do what the expert does; try richer features.expert or more expert-like "
+                "episodes in the data")
     return lines
 
 
