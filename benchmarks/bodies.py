@@ -17,7 +17,10 @@ training seed, for each algorithm:
    so that the method's figures are still measured.
 3. **Drive** every skill through :mod:`npcskills.runtime` alone (gymdrive.py), 5 episodes
    of 1000 steps from reset seeds disjoint from the data's; the expert on the same seeds.
-4. **Measure** per skill its mean forward speed (``info["x_velocity"]``) against the
+4. **Record** the training's warning lines (``train_warnings``: a skill that clones play
+   unlike the expert's, expert features that cannot tell the expert from the rest, weight on
+   failures), so the suite shows whether they fire where skills fail and stay silent elsewhere.
+5. **Measure** per skill its mean forward speed (``info["x_velocity"]``) against the
    expert's, its falls (an episode that ended on a terminal state before the time limit),
    and per skill set the identifiability (nearest-centroid leave-one-out on the episodes'
    mean posture, in the offline data's standard deviations) and the successor-feature
@@ -156,7 +159,15 @@ class BodyRun:
             walls["train_s"] = time.perf_counter() - started
             return {"train_failed": str(exc), "wall_seconds": _rounded(walls)}
         walls["train_s"] = time.perf_counter() - started
-        result: dict[str, Any] = {"constraints_met": trained.summary.get("constraints_met")}
+        summary = trained.summary
+        result: dict[str, Any] = {
+            "constraints_met": summary.get("constraints_met"),
+            # what the training warned about (issue 25 item 5), beside the skills in motion
+            "train_warnings": [*summary.get("unlike_expert", []),
+                               *([summary["expert_indistinct"]]
+                                 if summary.get("expert_indistinct") else []),
+                               *summary["terminal_diagnostics"]["warnings"]],
+        }
         started = time.perf_counter()
         try:
             exported = export(where / "run", where / "onnx", bundle=True)

@@ -62,8 +62,11 @@ def test_the_result_has_every_figure_per_body_seed_and_algorithm(
     assert set(hopper["wall_seconds"]) == {"experts_s", "data_s", "files_s", "total_s"}
     seed = hopper["seeds"]["0"]
     assert set(seed["algorithms"]) == {"doi", "smodice", "bc"}
-    for figures in seed["algorithms"].values():
+    for algorithm, figures in seed["algorithms"].items():
         assert "export_refused" not in figures, figures.get("export_refused")
+        # the training's warning lines, each as train.log has it
+        log = (out / "hopper" / "seed0" / algorithm / "run" / "train.log").read_text()
+        assert all("\n" not in line and line in log for line in figures["train_warnings"])
         assert len(figures["skills"]) == 2  # --quick sets skills=2
         assert set(figures["parity"]) == {*(f"skill_{z}.onnx" for z in
                                             range(len(figures["skills"]))), "bundle.onnx"}
