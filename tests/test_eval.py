@@ -156,6 +156,27 @@ def test_report_leads_with_the_skills_and_folds_the_config_away(
     assert "figure.wide img { max-width: none; }" in page  # shown at its own size
 
 
+def test_report_lists_the_training_warnings_escaped(
+    run_cli: Run, tiny_run: Path, evaluated: dict[str, object], tmp_path: Path
+) -> None:
+    """summary.json's unlike-expert lines reach the page as text; a line that is not text
+    is one error naming the field."""
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    summary = json.loads((run / "summary.json").read_text())
+    summary["unlike_expert"] = ["skill 1 clones play unlike the expert's: <b>vx</b> & more"]
+    (run / "summary.json").write_text(json.dumps(summary))
+    code, _, err = run_cli("report", str(run))
+    assert code == 0, err
+    page = (run / "report.html").read_text()
+    assert "<li>warning: skill 1 clones play unlike the expert&#x27;s: &lt;b&gt;vx&lt;/b&gt; " \
+        "&amp; more</li>" in page
+    summary["unlike_expert"] = [7]
+    (run / "summary.json").write_text(json.dumps(summary))
+    code, _, err = run_cli("report", str(run))
+    assert code == 2 and "summary.json: 'unlike_expert'[0] is 7, expected text" in err
+
+
 def test_eval_prints_a_table_and_compares_with_a_baseline(
     run_cli: Run, tiny_run: Path, tmp_path: Path
 ) -> None:

@@ -289,6 +289,11 @@ def _training_facts(summary: _Record) -> list[str]:
             "and skill, from seeds no evaluation draws): policy steps "
             + ", ".join(str(s) for s in steps)
         )
+    # training's warnings on what the skills clone (runs from before them have neither key)
+    if summary.has("expert_indistinct") and summary.text_or_none("expert_indistinct"):
+        facts.append(f"warning: {summary.text('expert_indistinct')}")
+    if summary.has("unlike_expert"):
+        facts += [f"warning: {line}" for line in summary.items("unlike_expert", (str,), "text")]
     return facts
 
 
