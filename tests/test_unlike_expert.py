@@ -14,6 +14,7 @@ import yaml
 from npcskills.data.collect import collect, dataset_to_traces
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
+from npcskills.train.extraction import episode_mass
 from npcskills.train.lifecycle import train
 from npcskills.train.summary import UNLIKE_EXPERT_SD, cloned_episode_means, unlike_expert
 
@@ -25,7 +26,8 @@ def test_cloned_means_weigh_each_kept_episode_by_its_mass_and_its_own_mean() -> 
     # skill 0: all its weight on episode 1's first row; skill 1: uniform rows
     weights = torch.log(torch.tensor([[1e-30, 1e-30, 1.0, 1e-30, 1e-30, 1e-30],
                                       [1.0] * 6]))
-    out = types.SimpleNamespace(weights=weights, n=6, episode=episode, episode_mask=None)
+    out = types.SimpleNamespace(episode=episode, episode_mask=None,
+                                episode_mass=episode_mass(weights, episode))
     means = cloned_episode_means(out, raw, np.array([1]), chunk=4)  # blocks across episodes
     assert means[0, 0] == pytest.approx(20.0)  # episode 1's own mean, not its first row's 10
     assert means[1, 0] == pytest.approx((2 * 2 + 3 * 20 + 1 * 7) / 6)

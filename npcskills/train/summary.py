@@ -20,7 +20,6 @@ from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
-from npcskills.train.extraction import episode_mass
 from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
 
@@ -190,7 +189,7 @@ def cloned_episode_means(out: Outcome, raw: np.ndarray, columns: np.ndarray,
             total[:, j] += np.bincount(episode[start : start + chunk], weights=block[:, col],
                                        minlength=count)
     own = total / np.bincount(episode, minlength=count).clip(min=1)[:, None]
-    mass = episode_mass(out.weights[:, : out.n], out.episode).numpy()  # [Z, E]
+    mass = out.episode_mass.numpy()  # [Z, E]
     if out.episode_mask is not None:
         mass = mass * out.episode_mask.numpy()
     result: np.ndarray = (mass @ own) / np.maximum(mass.sum(axis=1), 1e-300)[:, None]
@@ -199,7 +198,7 @@ def cloned_episode_means(out: Outcome, raw: np.ndarray, columns: np.ndarray,
 
 def unlike_expert(cloned: list[dict[str, float]], traces: dict[str, float],
                   spread: dict[str, float], epsilon: float) -> list[str]:
-    """One warning line per skill whose cloned rows' mean of some expert feature lies
+    """One warning line per skill whose cloned episodes' mean of some expert feature lies
     :data:`UNLIKE_EXPERT_SD` offline standard deviations (``spread``) or more from the
     traces' mean, naming the farthest feature and what to try."""
     lines = []

@@ -103,6 +103,7 @@ class Outcome:
     focus: dict[str, Any] | None  # what extraction.focus kept (kept_figures), or None
     episode_mask: Tensor | None  # [Z, E] the episodes each skill cloned; None: all
     episode: Tensor  # [N] each offline row's episode, 0..E-1 (the mask's columns)
+    episode_mass: Tensor  # [Z, E] each skill's share of its weight on every episode
 
 
 class SkillTrainer:
@@ -217,6 +218,7 @@ class SkillTrainer:
     def outcome(self) -> Outcome:
         state, read, d = self.state, self.read, self.data
         weights = read.weights(state.log_eta)  # [Z, R], once for the ratios and the focus
+        mass = episode_mass(weights[:, : d.n], d.episode)  # [Z, E], once: a [Z, N] float64 pass
         return Outcome(
             algorithm=self.algorithm, n=d.n, absorbing=d.absorbing, log_count=d.log_count,
             log_eta=state.log_eta, weights=weights,
@@ -232,9 +234,8 @@ class SkillTrainer:
             action_width=d.unit_actions.width, policy_snapshots=state.policy_snapshots,
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
-            focus=None if state.episode_mask is None else kept_figures(
-                state.episode_mask, episode_mass(weights[:, : d.n], d.episode)),
-            episode_mask=state.episode_mask, episode=d.episode,
+            focus=None if state.episode_mask is None else kept_figures(state.episode_mask, mass),
+            episode_mask=state.episode_mask, episode=d.episode, episode_mass=mass,
         )
 
     # -- saving --------------------------------------------------------------------------------
