@@ -21,6 +21,7 @@ from npcskills.train.extraction import (
     episode_descriptors,
     heavier_side,
     heaviest,
+    kept_figures,
     one_mode,
     weighed_rows,
 )
@@ -114,9 +115,10 @@ def test_the_outcome_says_what_each_skill_cloned(tmp_path: Path) -> None:
     hold, against a count from the mask and the rows' own weights."""
     trainer, episode_ids = _trainer(tmp_path / "mode", extraction={"focus": "mode"})
     bc_weights(trainer.context, trainer.state, None)  # builds the mask, as the first step does
-    focus = trainer.outcome().focus
+    out = trainer.outcome()
     mask = trainer.state.episode_mask
-    assert focus is not None and mask is not None
+    assert out.episode_mask is not None and mask is not None
+    focus = kept_figures(out.episode_mask, out.episode_mass)
     assert focus["episodes"] == [int(v) for v in mask.sum(dim=1)] and focus["of"] == 12
     n = trainer.data.n
     w = trainer.state.log_eta[:, :n].double().exp().numpy()  # no clip in this config

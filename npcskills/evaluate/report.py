@@ -290,8 +290,10 @@ def _training_facts(summary: _Record) -> list[str]:
             + ", ".join(str(s) for s in steps)
         )
     # training's warnings on what the skills clone (runs from before them have neither key)
-    if summary.has("expert_indistinct") and summary.text_or_none("expert_indistinct"):
-        facts.append(f"warning: {summary.text('expert_indistinct')}")
+    indistinct = summary.text_or_none("expert_indistinct") if summary.has(
+        "expert_indistinct") else None
+    if indistinct:
+        facts.append(f"warning: {indistinct}")
     if summary.has("unlike_expert"):
         facts += [f"warning: {line}" for line in summary.items("unlike_expert", (str,), "text")]
     return facts

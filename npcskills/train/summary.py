@@ -20,6 +20,7 @@ from npcskills.fileio import file_sha256, finite_for_json
 from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
+from npcskills.train.extraction import kept_figures
 from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
 
@@ -103,8 +104,9 @@ def build_summary(config: TrainConfig, data: PreparedData, out: Outcome,
     stopping = _stopping(config, out)
     if stopping is not None:
         summary["stopping"] = stopping
-    if out.focus is not None:  # what each skill cloned (extraction.focus); absent for none
-        summary["focus"] = {"rule": config.focus_rule(), **out.focus}
+    if out.episode_mask is not None:  # what each skill cloned (extraction.focus); none: absent
+        summary["focus"] = {"rule": config.focus_rule(),
+                            **kept_figures(out.episode_mask, out.episode_mass)}
     finite: dict[str, Any] = finite_for_json(summary)
     return finite
 
@@ -152,15 +154,16 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
     cloned episodes are far from the traces in them."""
     eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
     eta /= eta.mean(axis=1, keepdims=True)  # in place: a second [Z, N] is 200 MB at 10M rows
-    means = weighted_column_means(eta, data.dataset.observations)  # [Z, D]
     names, columns = data.expert_features, data.expert_columns
+    means, episode_totals = column_passes(eta, data.dataset.observations, out.episode.numpy(),
+                                          columns)  # [Z, D], [E, C]
 
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
 
     expert = {name: float(v) for name, v in
               zip(names, data.traces.columns(list(names)).mean(axis=0))}
-    cloned = cloned_episode_means(out, data.dataset.observations, columns)
+    cloned = cloned_episode_means(out, episode_totals)
     cloned_means = [dict(zip(names, (float(v) for v in row))) for row in cloned]
     spread = {name: float(data.obs_std[col]) for name, col in zip(names, columns)}
     return {
@@ -173,22 +176,14 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
     }
 
 
-def cloned_episode_means(out: Outcome, raw: np.ndarray, columns: np.ndarray,
-                         chunk: int = 1 << 16) -> np.ndarray:
-    """[Z, C] the ``columns`` of the episodes each skill clones (``out.episode_mask``; all
-    without a focus): every episode's own mean, weighted by its share of the skill's weight.
-    Episode means, not the rows' weighted mean: which players' play a policy copies, not
-    where within their episodes its ratios lean (the runner's lean towards the start, where
-    goal_dx is large). ``raw`` (N, D) is read once, in blocks."""
-    episode = out.episode.numpy()
-    count = int(episode.max()) + 1
-    total = np.zeros((count, len(columns)))
-    for start in range(0, len(raw), chunk):
-        block = np.asarray(raw[start : start + chunk], dtype=np.float64)
-        for j, col in enumerate(columns):
-            total[:, j] += np.bincount(episode[start : start + chunk], weights=block[:, col],
-                                       minlength=count)
-    own = total / np.bincount(episode, minlength=count).clip(min=1)[:, None]
+def cloned_episode_means(out: Outcome, episode_totals: np.ndarray) -> np.ndarray:
+    """[Z, C] the columns of the episodes each skill clones (``out.episode_mask``; all
+    without a focus), from their per-episode sums ``episode_totals`` [E, C]: every episode's
+    own mean, weighted by its share of the skill's weight. Episode means, not the rows'
+    weighted mean: which players' play a policy copies, not where within their episodes its
+    ratios lean (the runner's lean towards the start, where goal_dx is large)."""
+    size = np.bincount(out.episode.numpy(), minlength=len(episode_totals)).clip(min=1)
+    own = episode_totals / size[:, None]
     mass = out.episode_mass.numpy()  # [Z, E]
     if out.episode_mask is not None:
         mass = mass * out.episode_mask.numpy()
@@ -236,17 +231,24 @@ def _failure(data: PreparedData, out: Outcome) -> dict[str, Any]:
     )
 
 
-def weighted_column_means(
-    eta: np.ndarray, raw: np.ndarray, chunk: int = 1 << 16
-) -> np.ndarray:
-    """mean_N(eta_z * x[:, d]) for every skill and column, [Z, D], over row blocks in float64
-    (``raw`` (N, D) may be a memory map: read once, in order, never whole)."""
+def column_passes(
+    eta: np.ndarray, raw: np.ndarray, episode: np.ndarray, columns: np.ndarray,
+    chunk: int = 1 << 16,
+) -> tuple[np.ndarray, np.ndarray]:
+    """In one pass over ``raw`` (N, D) in row blocks, in float64 (a memory map is read once,
+    in order, never whole): mean_N(eta_z * x[:, d]) for every skill and column, [Z, D], and
+    every episode's sum of the ``columns`` (``episode`` [N], 0..E-1), [E, C]."""
+    count = int(episode.max()) + 1
     total = np.zeros((eta.shape[0], raw.shape[1]))
+    episode_totals = np.zeros((count, len(columns)))
     for start in range(0, len(raw), chunk):
         block = np.asarray(raw[start : start + chunk], dtype=np.float64)
         total += eta[:, start : start + chunk].astype(np.float64) @ block
-    out: np.ndarray = total / len(raw)
-    return out
+        for j, col in enumerate(columns):
+            episode_totals[:, j] += np.bincount(episode[start : start + chunk],
+                                                weights=block[:, col], minlength=count)
+    means: np.ndarray = total / len(raw)
+    return means, episode_totals
 
 
 def ratios_of(out: Outcome) -> rundir.Ratios:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from torch import Tensor
@@ -26,7 +25,7 @@ from npcskills.networks import EnsembleMLP, TanhGaussianPolicies
 from npcskills.train.data import PreparedData
 from npcskills.train.doi_loop import LoopPhase, SkillInitPhase
 from npcskills.train.estimates import Estimates
-from npcskills.train.extraction import PolicyPhase, episode_mass, kept_figures, left_out_rows
+from npcskills.train.extraction import PolicyPhase, episode_mass, left_out_rows
 from npcskills.train.multipliers import Multipliers
 from npcskills.train.phase0 import DiscriminatorPhase, ExpertValuePhase
 from npcskills.train.phases import Context, Phase
@@ -100,7 +99,6 @@ class Outcome:
     rows_left_out: float | None  # share of the rows behaviour cloning left out, or None
     stopped: dict[str, int]  # phase -> the iteration (loop) or step (policy) it stopped at
     held_out: list[list[float]]  # the policies' held-out losses per check, [checks][Z]
-    focus: dict[str, Any] | None  # what extraction.focus kept (kept_figures), or None
     episode_mask: Tensor | None  # [Z, E] the episodes each skill cloned; None: all
     episode: Tensor  # [N] each offline row's episode, 0..E-1 (the mask's columns)
     episode_mass: Tensor  # [Z, E] each skill's share of its weight on every episode
@@ -217,7 +215,7 @@ class SkillTrainer:
     @torch.no_grad()
     def outcome(self) -> Outcome:
         state, read, d = self.state, self.read, self.data
-        weights = read.weights(state.log_eta)  # [Z, R], once for the ratios and the focus
+        weights = read.weights(state.log_eta)  # [Z, R], once for the ratios and the episodes
         mass = episode_mass(weights[:, : d.n], d.episode)  # [Z, E], once: a [Z, N] float64 pass
         return Outcome(
             algorithm=self.algorithm, n=d.n, absorbing=d.absorbing, log_count=d.log_count,
@@ -234,7 +232,6 @@ class SkillTrainer:
             action_width=d.unit_actions.width, policy_snapshots=state.policy_snapshots,
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
-            focus=None if state.episode_mask is None else kept_figures(state.episode_mask, mass),
             episode_mask=state.episode_mask, episode=d.episode, episode_mass=mass,
         )
 
