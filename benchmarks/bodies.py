@@ -18,7 +18,7 @@ training seed, for each algorithm:
 3. **Drive** every skill through :mod:`npcskills.runtime` alone (gymdrive.py), 5 episodes
    of 1000 steps from reset seeds disjoint from the data's; the expert on the same seeds.
 4. **Record** the training's warning lines (``train_warnings``: a skill that clones play
-   unlike the expert's, expert features that cannot tell the expert from the rest, weight on
+   unlike the expert's or two kinds of play, expert features that cannot tell the expert from the rest, weight on
    failures), so the suite shows whether they fire where skills fail and stay silent elsewhere.
 5. **Measure** per skill its mean forward speed (``info["x_velocity"]``) against the
    expert's, its falls (an episode that ended on a terminal state before the time limit),
@@ -164,6 +164,7 @@ class BodyRun:
             "constraints_met": summary.get("constraints_met"),
             # what the training warned about (issue 25 item 5), beside the skills in motion
             "train_warnings": [*summary.get("unlike_expert", []),
+                               *summary.get("mixed_play", []),
                                *([summary["expert_indistinct"]]
                                  if summary.get("expert_indistinct") else []),
                                *summary["terminal_diagnostics"]["warnings"]],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,6 +16,26 @@ from npcskills.data.dataset import OfflineDataset
 def runner_dataset() -> OfflineDataset:
     dataset, _ = collect("runner", "mixed", episodes=12, seed=3, progress=False)
     return dataset
+
+
+def tiny_training(**top: Any) -> dict[str, Any]:
+    """A config that trains in seconds on the 12-episode runner data (``runner_dataset``)
+    saved as ``d.npz`` with its traces ``t.npz`` beside it; ``top`` adds or replaces keys."""
+    return {
+        "character": None, "data": {"dataset": "d.npz", "traces": "t.npz"},
+        "features": {"expert": ["vx", "goal_dx"], "diversity": ["y"]},
+        "skills": 2, "networks": {"hidden": [32]}, "optimiser": {"batch_size": 256},
+        "ratios": {"expert_value_steps": 20, "discriminator_steps": 20},
+        "loop": {"outer_iterations": 1, "value_steps": 5, "skill_steps": 5,
+                 "skill_init_steps": 5},
+        "extraction": {"steps": 5},
+        **top,
+    }
+
+
+@pytest.fixture(scope="session")
+def tiny_config() -> Callable[..., dict[str, Any]]:
+    return tiny_training
 
 
 @pytest.fixture

@@ -159,18 +159,21 @@ def test_report_leads_with_the_skills_and_folds_the_config_away(
 def test_report_lists_the_training_warnings_escaped(
     run_cli: Run, tiny_run: Path, evaluated: dict[str, object], tmp_path: Path
 ) -> None:
-    """summary.json's unlike-expert lines reach the page as text; a line that is not text
-    is one error naming the field."""
+    """summary.json's unlike-expert and mixed-play lines reach the page as text; a line
+    that is not text is one error naming the field."""
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
     summary = json.loads((run / "summary.json").read_text())
     summary["unlike_expert"] = ["skill 1 clones play unlike the expert's: <b>vx</b> & more"]
+    summary["mixed_play"] = ["skill 0 clones episodes of two kinds of play: <i>x</i>"]
     (run / "summary.json").write_text(json.dumps(summary))
     code, _, err = run_cli("report", str(run))
     assert code == 0, err
     page = (run / "report.html").read_text()
     assert "<li>warning: skill 1 clones play unlike the expert&#x27;s: &lt;b&gt;vx&lt;/b&gt; " \
         "&amp; more</li>" in page
+    assert "<li>warning: skill 0 clones episodes of two kinds of play: &lt;i&gt;x&lt;/i&gt;" \
+        "</li>" in page
     summary["unlike_expert"] = [7]
     (run / "summary.json").write_text(json.dumps(summary))
     code, _, err = run_cli("report", str(run))

@@ -31,7 +31,7 @@ fingerprint gave vx 0.9841400597302875 for the recorded ...882, from identical a
 TINY = [c for c in CASES if not c.slow]
 
 ADDED_SINCE_RECORDING = ("singling", "expert_indistinct", "cloned_expert_feature_means",
-                         "unlike_expert")
+                         "unlike_expert", "cloned_play_split", "mixed_play")
 """summary.json keys added after the golden files were recorded: new diagnostics beside the
 recorded figures (each figure recorded is still compared)."""
 

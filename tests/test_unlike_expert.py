@@ -4,14 +4,16 @@
 from __future__ import annotations
 
 import types
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 import yaml
 
-from npcskills.data.collect import collect, dataset_to_traces
+from npcskills.data.collect import dataset_to_traces
 from npcskills.data.dataset import OfflineDataset
 from npcskills.data.traces import ExpertTraces
 from npcskills.train.extraction import episode_mass
@@ -34,15 +36,16 @@ def test_cloned_means_weigh_each_kept_episode_by_its_mass_and_its_own_mean() -> 
     out = types.SimpleNamespace(episode=episode, episode_mask=None,
                                 episode_mass=episode_mass(weights, episode))
     eta = np.ones((2, 6))
-    whole, totals = column_passes(eta, raw, episode.numpy(), np.array([1]))
-    blocks = column_passes(eta, raw, episode.numpy(), np.array([1]), chunk=4)  # across episodes
-    assert np.array_equal(totals, blocks[1]) and np.allclose(whole, blocks[0])
-    assert totals[:, 0].tolist() == [4.0, 60.0, 7.0] and whole[0].tolist() == [0.0, 71 / 6]
-    means = cloned_episode_means(out, totals)
+    whole, moments = column_passes(eta, raw, episode.numpy())
+    blocks = column_passes(eta, raw, episode.numpy(), chunk=4)  # a block ends mid-episode
+    own = moments.means()[:, [1]]
+    assert np.allclose(own, blocks[1].means()[:, [1]]) and np.allclose(whole, blocks[0])
+    assert own[:, 0].tolist() == [2.0, 20.0, 7.0] and whole[0].tolist() == [0.0, 71 / 6]
+    means = cloned_episode_means(out, own)
     assert means[0, 0] == pytest.approx(20.0)  # episode 1's own mean, not its first row's 10
     assert means[1, 0] == pytest.approx((2 * 2 + 3 * 20 + 1 * 7) / 6)
     out.episode_mask = torch.tensor([[True, True, True], [True, False, True]])
-    masked = cloned_episode_means(out, totals)
+    masked = cloned_episode_means(out, own)
     assert masked[1, 0] == pytest.approx((2 * 2 + 1 * 7) / 3)  # episode 1 left out
 
 
@@ -59,26 +62,18 @@ def test_the_line_names_the_farthest_feature_and_what_to_try() -> None:
 
 
 @pytest.fixture(scope="module")
-def faster_than_anyone(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def faster_than_anyone(tmp_path_factory: pytest.TempPathFactory, runner_dataset: OfflineDataset,
+                       tiny_config: Callable[..., dict[str, Any]]) -> Path:
     """A case built to fail: the traces run 3 standard deviations faster than any of the
     offline data's play, so every skill clones play slower than the expert's."""
     folder = tmp_path_factory.mktemp("unlike")
-    dataset, _ = collect("runner", "mixed", episodes=12, seed=3, progress=False)
-    dataset.save(folder / "d.npz")
-    own = dataset_to_traces(dataset)
+    runner_dataset.save(folder / "d.npz")
+    own = dataset_to_traces(runner_dataset)
     vx = own.feature_names.index("vx")
     fast = own.observations.copy()
-    fast[:, vx] += 3 * float(dataset.observations[:, vx].std())
+    fast[:, vx] += 3 * float(runner_dataset.observations[:, vx].std())
     ExpertTraces.from_arrays(fast, own.feature_names, own.episode_ids).save(folder / "t.npz")
-    (folder / "cfg.yaml").write_text(yaml.safe_dump({
-        "character": None, "data": {"dataset": "d.npz", "traces": "t.npz"},
-        "features": {"expert": ["vx", "goal_dx"], "diversity": ["y"]},
-        "skills": 2, "networks": {"hidden": [32]}, "optimiser": {"batch_size": 256},
-        "ratios": {"expert_value_steps": 20, "discriminator_steps": 20},
-        "loop": {"outer_iterations": 1, "value_steps": 5, "skill_steps": 5,
-                 "skill_init_steps": 5},
-        "extraction": {"steps": 5},
-    }))
+    (folder / "cfg.yaml").write_text(yaml.safe_dump(tiny_config()))
     return folder
 
 

@@ -294,8 +294,9 @@ def _training_facts(summary: _Record) -> list[str]:
         "expert_indistinct") else None
     if indistinct:
         facts.append(f"warning: {indistinct}")
-    if summary.has("unlike_expert"):
-        facts += [f"warning: {line}" for line in summary.items("unlike_expert", (str,), "text")]
+    for key in ("unlike_expert", "mixed_play"):
+        if summary.has(key):
+            facts += [f"warning: {line}" for line in summary.items(key, (str,), "text")]
     return facts
 
 

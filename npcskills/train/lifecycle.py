@@ -395,7 +395,7 @@ def _log_closing_warnings(summary: dict[str, Any], out: Outcome, config: TrainCo
             f"{', '.join(str(e) for e in focus['episodes'])} of {focus['of']} episodes, "
             f"holding {', '.join(f'{s:.0%}' for s in focus['weight_share'])} of each "
             "skill's weight")
-    for line in summary["unlike_expert"]:
+    for line in summary["unlike_expert"] + summary["mixed_play"]:
         log(line, warn=True)
     if summary.get("expert_indistinct"):
         log(summary["expert_indistinct"], warn=True)

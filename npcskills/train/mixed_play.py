@@ -1,0 +1,169 @@
+"""Whether a skill's policy clones episodes of two different kinds of play (issue 25, item 5).
+
+Cloning a weighted blend of gaits of different cadences or postures averages them into a
+gait that neither player walks: on HalfCheetah two running players, 68% and 32% of a
+skill's weight, gave a policy at 0.57x the expert's speed. The expert-feature means of the
+cloned episodes (``summary.unlike_expert``) cannot see that case, since the blend's mean is
+the expert's. This looks at the episodes themselves: each one's mean and spread of every
+observation and action column (the descriptors ``extraction.focus: mode`` splits on), the
+skill's cloned episodes split in two by the same weighted 2-means, and the two groups'
+centres compared in two units at once:
+
+- the standard deviation *between the data's episodes* of each descriptor: how far apart
+  the groups are against the variety of play in the data; and
+- the standard deviation *of the offline rows* of each column: an absolute floor. In data
+  of one player only, the first unit is that player's episode-to-episode noise, and a split
+  of it measured 1.1-1.3 there (HalfCheetah's players' episodes alone); the floor keeps it
+  silent (0.02-0.08 on those players).
+
+A skill is warned about when its lighter group holds :data:`MIXED_SHARE` of its weight or
+more and the centres lie :data:`MIXED_APART` and :data:`MIXED_APART_ROWS` or more apart, as
+the root mean square over the descriptors. Measured
+(docs/results/2026-12-25-skills-that-clone-several-kinds-of-play.md): of the body suite's
+HalfCheetah skills in seven runs, the 18 whose cloned weight spans players with 20% or more
+on each side at 0.85-1.20 and 0.22-0.47 (13 of them under 0.7x the expert's speed); those
+cloning one player at 0.46 and 0.08 at most (but one whose lighter group holds 6%); the
+shipped demos' 45 skills at three training seeds at 0.58 and 0.32 at most, never both. Known
+false alarm: one player's episodes towards different goals (the runner's expert alone, 12
+episodes: 1.14 and 0.19), since an episode's mean position says where it went, not how.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from npcskills.train.extraction import heavier_side
+
+MIXED_SHARE = 0.2
+"""The lighter group's share of a skill's cloned weight from which it can be warned about."""
+MIXED_APART = 0.75
+"""... the groups' distance, in standard deviations between the data's episodes ..."""
+MIXED_APART_ROWS = 0.15
+"""... and in standard deviations of the offline rows, both at or above these."""
+
+
+@dataclass(frozen=True)
+class EpisodeMoments:
+    """Every episode's row count and its sums of ``x - shift`` and ``(x - shift)**2`` over
+    its rows, for every observation column then every action column. ``shift`` is the first
+    row: a constant column sums to exactly 0, so its spread is exactly 0."""
+
+    count: np.ndarray  # [E]
+    shift: np.ndarray  # [C]
+    sums: np.ndarray  # [E, C]
+    squares: np.ndarray  # [E, C]
+
+    @classmethod
+    def empty(cls, count: int, shift: np.ndarray) -> EpisodeMoments:
+        width = len(shift)
+        return cls(np.zeros(count, np.int64), np.asarray(shift, np.float64).copy(),
+                   np.zeros((count, width)), np.zeros((count, width)))
+
+    def means(self) -> np.ndarray:
+        """[E, C] each episode's own mean of every column."""
+        out: np.ndarray = self.shift + self.sums / np.maximum(self.count, 1)[:, None]
+        return out
+
+
+def accumulate(moments: EpisodeMoments, episode: np.ndarray, x: np.ndarray) -> None:
+    """Add one block of rows (``episode`` [B], ``x`` [B, C] float64) in place. ``episode``
+    is nondecreasing (an episode's rows are contiguous, docs/data-formats.md), so the
+    block's episodes are summed with one ``np.add.reduceat``."""
+    if len(episode) == 0:
+        return
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    which = episode[starts]
+    moved = x - moments.shift
+    moments.count[which] += np.diff(np.r_[starts, len(episode)])
+    moments.sums[which] += np.add.reduceat(moved, starts, axis=0)
+    moments.squares[which] += np.add.reduceat(moved * moved, starts, axis=0)
+
+
+def descriptors(moments: EpisodeMoments) -> tuple[np.ndarray, np.ndarray]:
+    """[E, 2C] each episode's mean and standard deviation of every column, standardised
+    over the episodes, and the same over the offline rows' standard deviation."""
+    size = np.maximum(moments.count, 1)[:, None].astype(np.float64)
+    mean = moments.sums / size
+    spread = np.sqrt(np.clip(moments.squares / size - mean * mean, 0, None))
+    raw = np.concatenate([mean, spread], axis=1)
+    between = raw.std(axis=0, ddof=1 if len(raw) > 1 else 0)
+    by_episodes = (raw - raw.mean(axis=0)) / np.where(between > 0, between, 1.0)
+    rows = max(int(moments.count.sum()), 1)
+    row_mean = moments.sums.sum(axis=0) / rows
+    row_sd = np.sqrt(np.clip(moments.squares.sum(axis=0) / rows - row_mean * row_mean, 0, None))
+    row_sd = np.where(row_sd > 0, row_sd, 1.0)
+    return by_episodes, raw / np.concatenate([row_sd, row_sd])
+
+
+@dataclass(frozen=True)
+class Split:
+    """A skill's cloned episodes in two groups by the weighted 2-means."""
+
+    share: float  # the lighter group's share of the skill's cloned weight
+    apart: float  # the centres' distance, standard deviations between episodes (RMS)
+    apart_rows: float  # the same in the offline rows' standard deviations
+    heaviest: tuple[int, int]  # the heaviest episode of the heavier group, of the lighter
+
+    @property
+    def mixed(self) -> bool:
+        return (self.share >= MIXED_SHARE and self.apart >= MIXED_APART
+                and self.apart_rows >= MIXED_APART_ROWS)
+
+
+@torch.no_grad()
+def splits(mass: Tensor, mask: Tensor | None, moments: EpisodeMoments) -> list[Split | None]:
+    """Per skill, its cloned episodes (``mask`` [Z, E]; all without a focus) weighted by
+    ``mass`` [Z, E] in two groups, or None for a skill that clones one episode."""
+    by_episodes, by_rows = (torch.from_numpy(d) for d in descriptors(moments))
+    out: list[Split | None] = []
+    for z in range(len(mass)):
+        kept = mass[z] > 0 if mask is None else mask[z] & (mass[z] > 0)
+        idx = torch.nonzero(kept)[:, 0]
+        if len(idx) < 2:
+            out.append(None)
+            continue
+        w = mass[z, idx].double() / mass[z, idx].double().sum()
+        heavy = heavier_side(by_episodes[idx], w)
+        light = ~heavy
+        if not bool(light.any()):
+            out.append(Split(0.0, 0.0, 0.0, (int(idx[w.argmax()]), -1)))
+            continue
+        out.append(Split(
+            share=float(w[light].sum()),
+            apart=apart(by_episodes[idx], w, heavy),
+            apart_rows=apart(by_rows[idx], w, heavy),
+            heaviest=(int(idx[heavy][w[heavy].argmax()]), int(idx[light][w[light].argmax()])),
+        ))
+    return out
+
+
+def apart(x: Tensor, w: Tensor, side: Tensor) -> float:
+    """The root mean square over the columns of ``x`` [M, F] of the distance between the
+    weighted (``w`` [M]) centres of the rows on ``side`` [M] and of the others."""
+    one = (w[side, None] * x[side]).sum(dim=0) / w[side].sum()
+    other = (w[~side, None] * x[~side]).sum(dim=0) / w[~side].sum()
+    return float((one - other).pow(2).mean().sqrt())
+
+
+def mixed_play(found: list[Split | None], episode_ids: np.ndarray) -> list[str]:
+    """One warning line per skill whose split is :attr:`Split.mixed`, naming the figures,
+    the heaviest episode of each group (by the dataset's episode ids) and what to try."""
+    lines = []
+    for z, split in enumerate(found):
+        if split is None or not split.mixed:
+            continue
+        one, other = (int(episode_ids[e]) for e in split.heaviest)
+        lines.append(
+            f"skill {z} clones episodes of two kinds of play: {split.share:.0%} of its weight "
+            f"lies on episodes {split.apart:.2f} standard deviations between episodes "
+            f"({split.apart_rows:.2f} of the rows') from the rest, in each episode's mean and "
+            f"spread of every observation and action (warned from {MIXED_APART:g} and "
+            f"{MIXED_APART_ROWS:g} with {MIXED_SHARE:.0%} or more on each side; the heaviest "
+            f"episodes {one} and {other}), and a policy cloning both may average them into "
+            "play that neither does; try more episodes of the play you want or richer "
+            "features.expert")
+    return lines
