@@ -163,7 +163,9 @@ def test_unknown_trace_columns_warn_once_and_unused_features_are_logged(inputs: 
     args = (*_train_args(inputs), "--set", "data.traces={dir}/extra.csv")
     code, _, err = _run(Case("extra", args, 0, ()), inputs)
     assert code == 0, err
-    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    # the traces' warnings (the closing ones on what the skills clone are not the point)
+    warnings = [line for line in err.splitlines()
+                if line.startswith("warning:") and "extra.csv" in line]
     assert len(warnings) == 1 and "health" in warnings[0] and "left out" in warnings[0]
     log = (inputs / "run" / "train.log").read_text()
     unused = [line for line in log.splitlines() if "not used by features.expert" in line]
