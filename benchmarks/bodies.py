@@ -18,8 +18,9 @@ training seed, for each algorithm:
 3. **Drive** every skill through :mod:`npcskills.runtime` alone (gymdrive.py), 5 episodes
    of 1000 steps from reset seeds disjoint from the data's; the expert on the same seeds.
 4. **Record** the training's warning lines (``train_warnings``: a skill that clones play
-   unlike the expert's or two kinds of play, expert features that cannot tell the expert from the rest, weight on
-   failures), so the suite shows whether they fire where skills fail and stay silent elsewhere.
+   unlike the expert's or two kinds of play, expert features that cannot tell the expert
+   from the rest, weight on failures), so the suite shows whether they fire where skills
+   fail and stay silent elsewhere.
 5. **Measure** per skill its mean forward speed (``info["x_velocity"]``) against the
    expert's, its falls (an episode that ended on a terminal state before the time limit),
    and per skill set the identifiability (nearest-centroid leave-one-out on the episodes'

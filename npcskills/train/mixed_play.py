@@ -130,7 +130,8 @@ def splits(mass: Tensor, mask: Tensor | None, moments: EpisodeMoments) -> list[S
         heavy = heavier_side(by_episodes[idx], w)
         light = ~heavy
         if not bool(light.any()):
-            out.append(Split(0.0, 0.0, 0.0, (int(idx[w.argmax()]), -1)))
+            one = int(idx[w.argmax()])  # the 2-means found one group: nothing apart
+            out.append(Split(0.0, 0.0, 0.0, (one, one)))
             continue
         out.append(Split(
             share=float(w[light].sum()),

@@ -152,12 +152,12 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
     """Each skill's weighted means of the diversity and the expert features (its style and
     its imitation), the expert traces' own means, and the means of the expert features over
     the episodes each skill's policy clones, with a warning line for each skill whose
-    cloned episodes are far from the traces in them."""
+    cloned episodes are far from the traces in them; and those episodes in two groups, with a
+    warning line for each skill that clones two kinds of play (:func:`_mixed`)."""
     eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
     eta /= eta.mean(axis=1, keepdims=True)  # in place: a second [Z, N] is 200 MB at 10M rows
     names, columns = data.expert_features, data.expert_columns
-    episode = out.episode.numpy()
-    means, moments = column_passes(eta, data.dataset.observations, episode,
+    means, moments = column_passes(eta, data.dataset.observations, out.episode.numpy(),
                                    data.dataset.actions)  # [Z, D], [E, D + A]
 
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
@@ -199,9 +199,9 @@ def _mixed(data: PreparedData, out: Outcome, moments: EpisodeMoments) -> dict[st
 def cloned_episode_means(out: Outcome, own: np.ndarray) -> np.ndarray:
     """[Z, C] the columns of the episodes each skill clones (``out.episode_mask``; all
     without a focus), from every episode's own means ``own`` [E, C], weighted by its share
-    of the skill's weight. Episode means, not the rows'
-    weighted mean: which players' play a policy copies, not where within their episodes its
-    ratios lean (the runner's lean towards the start, where goal_dx is large)."""
+    of the skill's weight. Episode means, not the rows' weighted mean: which players' play a
+    policy copies, not where within their episodes its ratios lean (the runner's lean
+    towards the start, where goal_dx is large)."""
     mass = out.episode_mass.numpy()  # [Z, E]
     if out.episode_mask is not None:
         mass = mass * out.episode_mask.numpy()
