@@ -17,6 +17,8 @@ from test_bc_episode_weights import _rows, _trainer
 
 from npcskills.networks import TanhGaussianPolicies
 from npcskills.train.extraction import (
+    UNLIKE_EXPERT_SD,
+    Descriptors,
     bc_weights,
     episode_descriptors,
     heavier_side,
@@ -35,6 +37,12 @@ def _descriptors(seed: int = 0) -> torch.Tensor:
     x = 0.3 * torch.randn(GROUP_A + GROUP_B, 4, generator=generator, dtype=torch.float64)
     x[GROUP_A:, 0] += 6.0
     return x
+
+
+def _plain(x: torch.Tensor, offsets: torch.Tensor | None = None) -> Descriptors:
+    """``x`` in both units, and the expert features' offsets (0: every episode the expert's)."""
+    return Descriptors(x, x, torch.zeros(len(x), 1, dtype=torch.float64)
+                       if offsets is None else offsets)
 
 
 def _mass() -> torch.Tensor:
@@ -59,17 +67,17 @@ def test_one_mode_keeps_one_group_where_heaviest_keeps_a_blend() -> None:
     x, mass = _descriptors(), _mass()
     blend = heaviest(mass)[0]
     assert blend[:GROUP_A].any() and blend[GROUP_A:].any()  # why heaviest is not enough
-    keep = one_mode(mass, x)
+    keep = one_mode(mass, _plain(x))
     assert keep[0, :GROUP_A].any() and not keep[0, GROUP_A:].any()
     assert keep[1, GROUP_A:].any() and not keep[1, :GROUP_A].any()
 
 
 def test_one_mode_is_deterministic_and_keeps_at_least_one_episode() -> None:
     x, mass = _descriptors(), _mass()
-    assert torch.equal(one_mode(mass, x), one_mode(mass.clone(), x.clone()))
+    assert torch.equal(one_mode(mass, _plain(x)), one_mode(mass.clone(), _plain(x.clone())))
     lone = torch.zeros(1, GROUP_A + GROUP_B, dtype=torch.float64)
     lone[0, 4] = 1.0
-    assert one_mode(lone, x).nonzero().tolist() == [[0, 4]]
+    assert one_mode(lone, _plain(x)).nonzero().tolist() == [[0, 4]]
 
 
 def test_one_mode_drops_light_episodes_that_the_splits_cannot_tell_apart() -> None:
@@ -79,18 +87,23 @@ def test_one_mode_drops_light_episodes_that_the_splits_cannot_tell_apart() -> No
     mass = torch.tensor([[0.2] * 4 + [0.025] + [0.015] * 4 + [0.005] * 23], dtype=torch.float64)
     x = torch.zeros(mass.shape[1], 4, dtype=torch.float64)
     assert heaviest(mass, 0.9)[0, :9].all()  # the light ones are among the heaviest
-    kept = one_mode(mass, x)[0]
+    kept = one_mode(mass, _plain(x))[0]
     assert kept.nonzero()[:, 0].tolist() == [0, 1, 2, 3, 4]
 
 
 def test_episode_descriptors_are_standardised_means_and_spreads(tmp_path: Path) -> None:
     trainer, episode_ids = _trainer(tmp_path / "desc")
     data = trainer.data
-    d = episode_descriptors(data, chunk=7)  # a chunk that does not divide the rows
+    found = episode_descriptors(data, chunk=7)  # a chunk that does not divide the rows
+    d = found.by_episodes
     episodes = len(np.unique(episode_ids))
-    assert d.shape == (episodes, 2 * (data.obs.width + data.unit_actions.width))
+    assert d.shape == found.by_rows.shape == (episodes, 2 * (data.obs.width
+                                                             + data.unit_actions.width))
     assert d.dtype == torch.float64 and torch.isfinite(d).all()
-    assert torch.allclose(d, episode_descriptors(data, chunk=data.n))  # chunking changes nothing
+    whole = episode_descriptors(data, chunk=data.n)
+    for mine, theirs in zip((d, found.by_rows, found.offsets),
+                            (whole.by_episodes, whole.by_rows, whole.offsets)):
+        assert torch.allclose(mine, theirs)  # chunking changes nothing
     # column 0 is, up to the standardisation, the episode's mean of the first observation
     rows = torch.arange(data.n)
     first = data.obs.gather(rows)[:, 0].double().numpy()
@@ -202,3 +215,27 @@ def test_auto_focus_is_mode_for_doi_and_none_for_the_baselines_and_flat_configs(
     assert config(extraction={"focus": "heaviest"}).focus_rule() == "heaviest"
     # a config of the flat form meant every weighted row: it keeps meaning that
     assert config(policy_steps=10).focus_rule() == "none"
+
+
+def test_one_mode_splits_again_while_what_it_kept_is_two_kinds_of_play() -> None:
+    """Two far single episodes take the two fixed splits (O at +20, P at -20); what they
+    leave, group A (5 episodes at 0, 0.45 of the weight) with group B (4 at +6, 0.28), is two
+    kinds of play. The mode splits again and keeps the heavier group, A, or B where A's
+    expert features are UNLIKE_EXPERT_SD or more from the traces' and B's nearer."""
+    generator = torch.Generator().manual_seed(1)
+    x = 0.05 * torch.randn(12, 4, generator=generator, dtype=torch.float64)
+    x[0, 0] += 20.0  # O
+    x[1, 0] -= 20.0  # P
+    x[7:, 0] += 6.0  # B: episodes 7-11 (the last is outside the heaviest 90%)
+    mass = torch.tensor([[0.1, 0.1] + [0.09] * 5 + [0.07] * 5], dtype=torch.float64)
+    a, b = list(range(2, 7)), list(range(7, 11))
+    near = torch.zeros(12, 1, dtype=torch.float64)
+    assert one_mode(mass, _plain(x, near))[0].nonzero()[:, 0].tolist() == a
+    unlike = near.clone()
+    unlike[2:7] = 2 * UNLIKE_EXPERT_SD  # A does not do what the expert does; B does
+    assert one_mode(mass, _plain(x, unlike))[0].nonzero()[:, 0].tolist() == b
+    unlike[7:] = 3 * UNLIKE_EXPERT_SD  # B farther still: the heavier stays
+    assert one_mode(mass, _plain(x, unlike))[0].nonzero()[:, 0].tolist() == a
+    far = Descriptors(x, 0.01 * x, near)  # the groups far apart only between episodes
+    kept = one_mode(mass, far)[0].nonzero()[:, 0].tolist()
+    assert kept == a + b  # not two kinds of play by the rows' floor: no further split

@@ -10,6 +10,7 @@ by then), as one callable from row indices to weights (:func:`bc_weights`): the 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from npcskills.train.diagnostics import terminal_episode_rows
 from npcskills.train.phases import Context
 from npcskills.train.shaping import TrainingData
 from npcskills.train.state import TrainerState
+from npcskills.train.two_groups import UNLIKE_EXPERT_SD, heavier_side, split
 
 Weights = Callable[[Tensor], Tensor]
 """Row indices [Z, B] -> each skill's behaviour-cloning weights of those rows [Z, B]."""
@@ -123,68 +125,108 @@ runs made the clone stand still, and without them it runs
 (docs/results/2026-12-25-demos-at-three-seeds-on-avx2.md)."""
 
 
+MODE_MIXED_SPLITS = 3
+"""... and then, while what a skill keeps is still two kinds of play (``Split.mixed``, the
+test of ``train``'s warning), splits it again up to this many times, keeping the heavier
+group unless its expert features lie ``UNLIKE_EXPERT_SD`` or more from the traces' and the
+lighter group's nearer."""
+
+
+@dataclass(frozen=True)
+class Descriptors:
+    """Each episode's mean and standard deviation of its rows' observations and actions,
+    [E, 2 (D + A)] float64, standardised over the episodes (``by_episodes``) and in the
+    rows' standard deviation of each column (``by_rows``); and its mean of every expert
+    feature less the traces' mean, in the offline data's standard deviations (``offsets``
+    [E, X]). Gaits of other cadences or postures differ in these (joint velocities' spread,
+    heights, the actions' range) even where the diversity features do not tell them
+    apart."""
+
+    by_episodes: Tensor
+    by_rows: Tensor
+    offsets: Tensor
+
+
 @torch.no_grad()
-def episode_descriptors(data: TrainingData, chunk: int) -> Tensor:
-    """[E, 2 (D + A)] float64: each episode's mean and standard deviation of its rows'
-    observations and actions, every column standardised over the episodes. Gaits of other
-    cadences or postures differ in these (joint velocities' spread, heights, the actions'
-    range) even where the diversity features do not tell them apart."""
+def episode_descriptors(data: TrainingData, chunk: int) -> Descriptors:
+    """:class:`Descriptors` of every episode, in one pass over the rows."""
     episode, n = data.episode, data.n
     count = int(episode.max()) + 1
     width = data.obs.width + data.unit_actions.width
     total = torch.zeros(count, width, dtype=torch.float64)
     square = torch.zeros(count, width, dtype=torch.float64)
+    experts = data.expert.shape[1] - (1 if data.absorbing else 0)  # less the flag column
+    own = torch.zeros(count, experts, dtype=torch.float64)
     for start in range(0, n, chunk):
         rows = torch.arange(start, min(n, start + chunk))
         x = torch.cat([data.obs.gather(rows), data.unit_actions.gather(rows)], dim=1).double()
         total.index_add_(0, episode[rows], x)
         square.index_add_(0, episode[rows], x * x)
+        own.index_add_(0, episode[rows], data.disc_in.gather(rows)[:, :experts].double())
     size = torch.bincount(episode, minlength=count).double().clamp_min(1)[:, None]
     mean = total / size
     spread = (square / size - mean * mean).clamp_min(0).sqrt()
     out = torch.cat([mean, spread], dim=1)
-    return (out - out.mean(dim=0)) / (out.std(dim=0) + 1e-8)
+    row_mean = total.sum(dim=0) / max(n, 1)
+    row_sd = (square.sum(dim=0) / max(n, 1) - row_mean * row_mean).clamp_min(0).sqrt()
+    row_sd = torch.where(row_sd > 0, row_sd, torch.ones_like(row_sd))
+    traces = data.expert[:, :experts].double().mean(dim=0)  # normalised: offline sds
+    return Descriptors(
+        by_episodes=(out - out.mean(dim=0)) / (out.std(dim=0) + 1e-8),
+        by_rows=out / torch.cat([row_sd, row_sd]),
+        offsets=own / size - traces,
+    )
 
 
-def heavier_side(x: Tensor, w: Tensor, iterations: int = 100) -> Tensor:
-    """[M] bool: the heavier of two clusters of the points ``x`` [M, F] weighted by ``w``
-    [M] (weighted 2-means, started from the heaviest point and the point that is farthest
-    from it in weight times squared distance: deterministic)."""
-    first = x[w.argmax()]
-    second = x[(w * ((x - first) ** 2).sum(dim=1)).argmax()]
-    centres = torch.stack([first, second])
-    side = torch.zeros(len(x), dtype=torch.long)
-    for _ in range(iterations):
-        side = torch.cdist(x, centres).argmin(dim=1)
-        moved = centres.clone()
-        for j in range(2):
-            mine = w * (side == j)
-            if float(mine.sum()) > 0:
-                moved[j] = (mine[:, None] * x).sum(dim=0) / mine.sum()
-        if torch.equal(moved, centres):
-            break
-        centres = moved
-    heavy = int(float((w * (side == 1)).sum()) > float((w * (side == 0)).sum()))
-    return side == heavy
-
-
-def one_mode(mass: Tensor, descriptors: Tensor) -> Tensor:
-    """[Z, E] bool: each skill's episodes of one mode, by their descriptors [E, F]: the
-    heaviest episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the
-    heavier side kept each time, less those under MODE_LIGHT of the heaviest kept episode's
-    weight (at least one episode)."""
+def one_mode(mass: Tensor, descriptors: Descriptors) -> Tensor:
+    """[Z, E] bool: each skill's episodes of one mode, by their descriptors: the heaviest
+    episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the heavier
+    side kept each time, less those under MODE_LIGHT of the heaviest kept episode's weight
+    (at least one episode); then split up to MODE_MIXED_SPLITS more times while what is kept
+    is two kinds of play."""
+    x = descriptors.by_episodes
     keep = heaviest(mass, MODE_SHARE)
     for z in range(len(mass)):
         for _ in range(MODE_SPLITS):
             idx = torch.nonzero(keep[z])[:, 0]
             if len(idx) < 2:
                 break
-            side = heavier_side(descriptors[idx], mass[z, idx])
+            side = heavier_side(x[idx], mass[z, idx])
             keep[z] = False
             keep[z, idx[side]] = True
-        idx = torch.nonzero(keep[z])[:, 0]
-        keep[z, idx[mass[z, idx] < MODE_LIGHT * mass[z, idx].max()]] = False
+        _drop_light(keep[z], mass[z])
+        for _ in range(MODE_MIXED_SPLITS):
+            idx = torch.nonzero(keep[z] & (mass[z] > 0))[:, 0]
+            if len(idx) < 2:
+                break
+            w = mass[z, idx] / mass[z, idx].sum()
+            heavy, two = split(x[idx], descriptors.by_rows[idx], w)
+            if two is None or not two.mixed:
+                break
+            side = expert_like_group(descriptors.offsets[idx], w, heavy)
+            keep[z] = False
+            keep[z, idx[side]] = True
+            _drop_light(keep[z], mass[z])
     return keep
+
+
+def _drop_light(keep: Tensor, mass: Tensor) -> None:
+    """Drop in place the kept episodes under MODE_LIGHT of the heaviest kept one's weight."""
+    idx = torch.nonzero(keep)[:, 0]
+    keep[idx[mass[idx] < MODE_LIGHT * mass[idx].max()]] = False
+
+
+def expert_like_group(offsets: Tensor, w: Tensor, heavy: Tensor) -> Tensor:
+    """[M] bool, the group to keep of a split into ``heavy`` [M] and the rest: the heavier,
+    unless its weighted mean of some expert feature (``offsets`` [M, X] from the traces'
+    mean) lies UNLIKE_EXPERT_SD or more from the traces' and the lighter group's nearer."""
+
+    def off(side: Tensor) -> float:
+        mean = (w[side, None] * offsets[side]).sum(dim=0) / w[side].sum()
+        return float(mean.abs().max())
+
+    heavier, lighter = off(heavy), off(~heavy)
+    return ~heavy if heavier >= UNLIKE_EXPERT_SD and lighter < heavier else heavy
 
 
 def likelier_half(loglik: Tensor, mass: Tensor, mask: Tensor) -> Tensor:
@@ -229,8 +271,8 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
         if focus == HEAVIEST:
             state.episode_mask = heaviest(mass)
         elif focus == MODE:
-            descriptors = episode_descriptors(ctx.data, ctx.config.optimiser.chunk_size)
-            state.episode_mask = one_mode(mass, descriptors)
+            state.episode_mask = one_mode(
+                mass, episode_descriptors(ctx.data, ctx.config.optimiser.chunk_size))
         else:
             state.episode_mask = torch.ones(mass.shape, dtype=torch.bool)
 

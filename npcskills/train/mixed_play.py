@@ -16,8 +16,9 @@ centres compared in two units at once:
   of it measured 1.1-1.3 there (HalfCheetah's players' episodes alone); the floor keeps it
   silent (0.02-0.08 on those players).
 
-A skill is warned about when its lighter group holds :data:`MIXED_SHARE` of its weight or
-more and the centres lie :data:`MIXED_APART` and :data:`MIXED_APART_ROWS` or more apart, as
+A skill is warned about when its lighter group holds ``MIXED_SHARE`` of its weight or
+more and the centres lie ``MIXED_APART`` and ``MIXED_APART_ROWS`` or more apart
+(:mod:`npcskills.train.two_groups`), as
 the root mean square over the descriptors. Measured
 (docs/results/2026-12-25-skills-that-clone-several-kinds-of-play.md): of the body suite's
 HalfCheetah skills in seven runs, the 18 whose cloned weight spans players with 20% or more
@@ -36,14 +37,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from npcskills.train.extraction import heavier_side
-
-MIXED_SHARE = 0.2
-"""The lighter group's share of a skill's cloned weight from which it can be warned about."""
-MIXED_APART = 0.75
-"""... the groups' distance, in standard deviations between the data's episodes ..."""
-MIXED_APART_ROWS = 0.15
-"""... and in standard deviations of the offline rows, both at or above these."""
+from npcskills.train.two_groups import MIXED_APART, MIXED_APART_ROWS, MIXED_SHARE, Split, split
 
 
 @dataclass(frozen=True)
@@ -99,21 +93,6 @@ def descriptors(moments: EpisodeMoments) -> tuple[np.ndarray, np.ndarray]:
     return by_episodes, raw / np.concatenate([row_sd, row_sd])
 
 
-@dataclass(frozen=True)
-class Split:
-    """A skill's cloned episodes in two groups by the weighted 2-means."""
-
-    share: float  # the lighter group's share of the skill's cloned weight
-    apart: float  # the centres' distance, standard deviations between episodes (RMS)
-    apart_rows: float  # the same in the offline rows' standard deviations
-    heaviest: tuple[int, int]  # the heaviest episode of the heavier group, of the lighter
-
-    @property
-    def mixed(self) -> bool:
-        return (self.share >= MIXED_SHARE and self.apart >= MIXED_APART
-                and self.apart_rows >= MIXED_APART_ROWS)
-
-
 @torch.no_grad()
 def splits(mass: Tensor, mask: Tensor | None, moments: EpisodeMoments) -> list[Split | None]:
     """Per skill, its cloned episodes (``mask`` [Z, E]; all without a focus) weighted by
@@ -127,41 +106,28 @@ def splits(mass: Tensor, mask: Tensor | None, moments: EpisodeMoments) -> list[S
             out.append(None)
             continue
         w = mass[z, idx].double() / mass[z, idx].double().sum()
-        heavy = heavier_side(by_episodes[idx], w)
-        light = ~heavy
-        if not bool(light.any()):
-            one = int(idx[w.argmax()])  # the 2-means found one group: nothing apart
+        _, found = split(by_episodes[idx], by_rows[idx], w)
+        if found is None:  # the 2-means found one group: nothing apart
+            one = int(idx[w.argmax()])
             out.append(Split(0.0, 0.0, 0.0, (one, one)))
             continue
-        out.append(Split(
-            share=float(w[light].sum()),
-            apart=apart(by_episodes[idx], w, heavy),
-            apart_rows=apart(by_rows[idx], w, heavy),
-            heaviest=(int(idx[heavy][w[heavy].argmax()]), int(idx[light][w[light].argmax()])),
-        ))
+        out.append(Split(found.share, found.apart, found.apart_rows,
+                         (int(idx[found.heaviest[0]]), int(idx[found.heaviest[1]]))))
     return out
-
-
-def apart(x: Tensor, w: Tensor, side: Tensor) -> float:
-    """The root mean square over the columns of ``x`` [M, F] of the distance between the
-    weighted (``w`` [M]) centres of the rows on ``side`` [M] and of the others."""
-    one = (w[side, None] * x[side]).sum(dim=0) / w[side].sum()
-    other = (w[~side, None] * x[~side]).sum(dim=0) / w[~side].sum()
-    return float((one - other).pow(2).mean().sqrt())
 
 
 def mixed_play(found: list[Split | None], episode_ids: np.ndarray) -> list[str]:
     """One warning line per skill whose split is :attr:`Split.mixed`, naming the figures,
     the heaviest episode of each group (by the dataset's episode ids) and what to try."""
     lines = []
-    for z, split in enumerate(found):
-        if split is None or not split.mixed:
+    for z, two in enumerate(found):
+        if two is None or not two.mixed:
             continue
-        one, other = (int(episode_ids[e]) for e in split.heaviest)
+        one, other = (int(episode_ids[e]) for e in two.heaviest)
         lines.append(
-            f"skill {z} clones episodes of two kinds of play: {split.share:.0%} of its weight "
-            f"lies on episodes {split.apart:.2f} standard deviations between episodes "
-            f"({split.apart_rows:.2f} of the rows') from the rest, in each episode's mean and "
+            f"skill {z} clones episodes of two kinds of play: {two.share:.0%} of its weight "
+            f"lies on episodes {two.apart:.2f} standard deviations between episodes "
+            f"({two.apart_rows:.2f} of the rows') from the rest, in each episode's mean and "
             f"spread of every observation and action (warned from {MIXED_APART:g} and "
             f"{MIXED_APART_ROWS:g} with {MIXED_SHARE:.0%} or more on each side; the heaviest "
             f"episodes {one} and {other}), and a policy cloning both may average them into "

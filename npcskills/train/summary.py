@@ -24,19 +24,10 @@ from npcskills.train.extraction import kept_figures
 from npcskills.train.mixed_play import EpisodeMoments, accumulate, mixed_play, splits
 from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
+from npcskills.train.two_groups import UNLIKE_EXPERT_SD
 
 COVERAGE_ACCURACY = 0.99
 """Expert-vs-offline accuracy at or above which the traces count as not covered."""
-UNLIKE_EXPERT_SD = 0.75
-"""A skill whose cloned episodes' mean of an expert feature (each episode's own mean,
-weighted by its share of the skill's weight) lies this many standard deviations of the
-offline data or more from the traces' mean gets a warning line (``unlike_expert``): the play
-its policy copies does not do what the expert does. Measured
-(docs/results/2026-12-25-skills-that-clone-play-unlike-the-expert.md): the shipped demos'
-skills at three training seeds 0.37 at most (the walker's quick-steps clones, faster than
-the traces); of the body suite's HalfCheetah skills at three seeds, six of the seven below
-0.7x the expert's speed 0.89-1.43 (the seventh 0.22, a blend of two running players), those
-at 0.7x or more 0.28 at most but one at 0.84x that clones mostly random play (1.30)."""
 
 
 def inputs_of(data: PreparedData) -> dict[str, str]:
