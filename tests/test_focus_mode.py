@@ -18,15 +18,13 @@ from test_bc_episode_weights import _rows, _trainer
 from npcskills.networks import TanhGaussianPolicies
 from npcskills.train.extraction import (
     UNLIKE_EXPERT_SD,
-    Descriptors,
     bc_weights,
-    episode_descriptors,
-    heavier_side,
     heaviest,
     kept_figures,
     one_mode,
     weighed_rows,
 )
+from npcskills.train.two_groups import Descriptors, episode_descriptors, heavier_side
 
 GROUP_A, GROUP_B = 8, 3  # episodes 0-7 and 8-10
 

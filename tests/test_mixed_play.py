@@ -15,51 +15,28 @@ import yaml
 from npcskills.data.collect import dataset_to_traces
 from npcskills.data.dataset import OfflineDataset
 from npcskills.train.lifecycle import train
-from npcskills.train.mixed_play import (
+from npcskills.train.mixed_play import mixed_play, splits
+from npcskills.train.two_groups import (
     MIXED_APART,
     MIXED_APART_ROWS,
     MIXED_SHARE,
-    EpisodeMoments,
+    Descriptors,
     Split,
-    accumulate,
-    mixed_play,
-    splits,
 )
-from npcskills.train.summary import column_passes
 
 
-def rows_of(offsets: list[np.ndarray], spreads: list[float], steps: int = 60,
-            seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Episodes of ``steps`` rows: episode e's rows are offsets[e] + spreads[e] * noise."""
+def described(offsets: list[np.ndarray], spreads: list[float], steps: int = 60,
+              seed: int = 0) -> Descriptors:
+    """Episodes of ``steps`` rows, episode e's rows offsets[e] + spreads[e] * noise, and
+    their descriptors as ``two_groups.episode_descriptors`` defines them (each episode's
+    mean and spread of every column, standardised between episodes and in the rows' sd)."""
     rng = np.random.default_rng(seed)
-    x = np.concatenate([o + s * rng.standard_normal((steps, len(o)))
-                        for o, s in zip(offsets, spreads)])
-    return np.repeat(np.arange(len(offsets)), steps), x
-
-
-def moments_of(episode: np.ndarray, x: np.ndarray) -> EpisodeMoments:
-    moments = EpisodeMoments.empty(int(episode.max()) + 1, x[0])
-    accumulate(moments, episode, x)
-    return moments
-
-
-def test_moments_are_each_episodes_own_across_blocks_and_a_constant_column_has_no_spread() -> None:
-    rng = np.random.default_rng(1)
-    lengths = [5, 1, 9, 4]
-    episode = np.repeat(np.arange(4), lengths)
-    obs = rng.standard_normal((len(episode), 3)) * [1.0, 10.0, 0.0] + [0.0, 5.0, 7.25]
-    actions = rng.uniform(-1, 1, (len(episode), 2))
-    _, whole = column_passes(np.ones((1, len(episode))), obs, episode, actions)
-    _, blocks = column_passes(np.ones((1, len(episode))), obs, episode, actions, chunk=3)
-    both = np.concatenate([obs, actions], axis=1)
-    for e in range(4):
-        mine = both[episode == e]
-        for m in (whole, blocks):
-            assert m.count[e] == lengths[e]
-            assert np.allclose(m.means()[e], mine.mean(axis=0))
-            spread = np.sqrt(m.squares[e] / lengths[e] - (m.sums[e] / lengths[e]) ** 2)
-            assert np.allclose(spread, mine.std(axis=0), atol=1e-12)
-    assert not whole.sums[:, 2].any() and not whole.squares[:, 2].any()  # the constant column
+    rows = [o + s * rng.standard_normal((steps, len(o))) for o, s in zip(offsets, spreads)]
+    raw = torch.tensor(np.array([np.r_[r.mean(axis=0), r.std(axis=0)] for r in rows]))
+    row_sd = torch.tensor(np.concatenate(rows).std(axis=0))
+    return Descriptors(by_episodes=(raw - raw.mean(dim=0)) / (raw.std(dim=0) + 1e-8),
+                       by_rows=raw / torch.cat([row_sd, row_sd]),
+                       offsets=torch.zeros(len(rows), 1, dtype=torch.float64))
 
 
 def test_a_skill_whose_weight_spans_two_kinds_of_play_is_warned_about() -> None:
@@ -67,13 +44,12 @@ def test_a_skill_whose_weight_spans_two_kinds_of_play_is_warned_about() -> None:
     spread) for variety; weights on A and B alike: warned; on A alone, or 90/10: not."""
     width = 4
     offsets = [np.full(width, 1.0)] * 10 + [np.full(width, -1.0)] * 10 + [np.zeros(width)] * 10
-    episode, x = rows_of(offsets, [1.0] * 20 + [3.0] * 10)
-    moments = moments_of(episode, x)
+    descriptors = described(offsets, [1.0] * 20 + [3.0] * 10)
     mass = torch.zeros(3, 30, dtype=torch.float64)
     mass[0, :20] = 1 / 20  # A and B
     mass[1, :10] = 1 / 10  # A only
     mass[2, :10], mass[2, 10:20] = 0.9 / 10, 0.1 / 10  # 10% on B
-    both, alone, light = splits(mass, None, moments)
+    both, alone, light = splits(mass, None, descriptors)
     assert both is not None and both.mixed
     assert both.share == pytest.approx(0.5) and both.apart > 2 * MIXED_APART
     assert sorted((both.heaviest[0] < 10, both.heaviest[1] < 10)) == [False, True]
@@ -82,7 +58,7 @@ def test_a_skill_whose_weight_spans_two_kinds_of_play_is_warned_about() -> None:
     assert light.apart > MIXED_APART  # apart enough, too little weight on the other side
     mask = torch.zeros(3, 30, dtype=torch.bool)
     mask[0, :10] = True  # a focus that keeps A alone: judged on what it keeps
-    assert not splits(mass, mask, moments)[0].mixed  # type: ignore[union-attr]
+    assert not splits(mass, mask, descriptors)[0].mixed  # type: ignore[union-attr]
 
 
 def test_one_players_episodes_are_not_two_kinds_of_play_however_the_data_is_scaled() -> None:
@@ -91,9 +67,8 @@ def test_one_players_episodes_are_not_two_kinds_of_play_however_the_data_is_scal
     lies far apart; the rows' unit keeps it silent (the floor it exists for)."""
     rng = np.random.default_rng(2)
     shade = rng.uniform(-0.06, 0.06, 20)
-    episode, x = rows_of([np.full(5, u) for u in shade], [1.0] * 20, steps=1000)
     found = splits(torch.full((1, 20), 1 / 20, dtype=torch.float64), None,
-                   moments_of(episode, x))[0]
+                   described([np.full(5, u) for u in shade], [1.0] * 20, steps=1000))[0]
     assert found is not None and found.share >= MIXED_SHARE and found.apart >= MIXED_APART
     assert found.apart_rows < MIXED_APART_ROWS and not found.mixed
 

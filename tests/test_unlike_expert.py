@@ -36,16 +36,15 @@ def test_cloned_means_weigh_each_kept_episode_by_its_mass_and_its_own_mean() -> 
     out = types.SimpleNamespace(episode=episode, episode_mask=None,
                                 episode_mass=episode_mass(weights, episode))
     eta = np.ones((2, 6))
-    whole, moments = column_passes(eta, raw, episode.numpy())
-    blocks = column_passes(eta, raw, episode.numpy(), chunk=4)  # a block ends mid-episode
-    own = moments.means()[:, [1]]
-    assert np.allclose(own, blocks[1].means()[:, [1]]) and np.allclose(whole, blocks[0])
-    assert own[:, 0].tolist() == [2.0, 20.0, 7.0] and whole[0].tolist() == [0.0, 71 / 6]
-    means = cloned_episode_means(out, own)
+    whole, totals = column_passes(eta, raw, episode.numpy(), np.array([1]))
+    blocks = column_passes(eta, raw, episode.numpy(), np.array([1]), chunk=4)  # across episodes
+    assert np.array_equal(totals, blocks[1]) and np.allclose(whole, blocks[0])
+    assert totals[:, 0].tolist() == [4.0, 60.0, 7.0] and whole[0].tolist() == [0.0, 71 / 6]
+    means = cloned_episode_means(out, totals)
     assert means[0, 0] == pytest.approx(20.0)  # episode 1's own mean, not its first row's 10
     assert means[1, 0] == pytest.approx((2 * 2 + 3 * 20 + 1 * 7) / 6)
     out.episode_mask = torch.tensor([[True, True, True], [True, False, True]])
-    masked = cloned_episode_means(out, own)
+    masked = cloned_episode_means(out, totals)
     assert masked[1, 0] == pytest.approx((2 * 2 + 1 * 7) / 3)  # episode 1 left out
 
 

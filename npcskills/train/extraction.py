@@ -10,7 +10,6 @@ by then), as one callable from row indices to weights (:func:`bc_weights`): the 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,12 @@ from npcskills.train.diagnostics import terminal_episode_rows
 from npcskills.train.phases import Context
 from npcskills.train.shaping import TrainingData
 from npcskills.train.state import TrainerState
-from npcskills.train.two_groups import UNLIKE_EXPERT_SD, heavier_side, split
+from npcskills.train.two_groups import (
+    UNLIKE_EXPERT_SD,
+    Descriptors,
+    heavier_side,
+    split,
+)
 
 Weights = Callable[[Tensor], Tensor]
 """Row indices [Z, B] -> each skill's behaviour-cloning weights of those rows [Z, B]."""
@@ -132,52 +136,6 @@ group unless its expert features lie ``UNLIKE_EXPERT_SD`` or more from the trace
 lighter group's nearer."""
 
 
-@dataclass(frozen=True)
-class Descriptors:
-    """Each episode's mean and standard deviation of its rows' observations and actions,
-    [E, 2 (D + A)] float64, standardised over the episodes (``by_episodes``) and in the
-    rows' standard deviation of each column (``by_rows``); and its mean of every expert
-    feature less the traces' mean, in the offline data's standard deviations (``offsets``
-    [E, X]). Gaits of other cadences or postures differ in these (joint velocities' spread,
-    heights, the actions' range) even where the diversity features do not tell them
-    apart."""
-
-    by_episodes: Tensor
-    by_rows: Tensor
-    offsets: Tensor
-
-
-@torch.no_grad()
-def episode_descriptors(data: TrainingData, chunk: int) -> Descriptors:
-    """:class:`Descriptors` of every episode, in one pass over the rows."""
-    episode, n = data.episode, data.n
-    count = int(episode.max()) + 1
-    width = data.obs.width + data.unit_actions.width
-    total = torch.zeros(count, width, dtype=torch.float64)
-    square = torch.zeros(count, width, dtype=torch.float64)
-    experts = data.expert.shape[1] - (1 if data.absorbing else 0)  # less the flag column
-    own = torch.zeros(count, experts, dtype=torch.float64)
-    for start in range(0, n, chunk):
-        rows = torch.arange(start, min(n, start + chunk))
-        x = torch.cat([data.obs.gather(rows), data.unit_actions.gather(rows)], dim=1).double()
-        total.index_add_(0, episode[rows], x)
-        square.index_add_(0, episode[rows], x * x)
-        own.index_add_(0, episode[rows], data.disc_in.gather(rows)[:, :experts].double())
-    size = torch.bincount(episode, minlength=count).double().clamp_min(1)[:, None]
-    mean = total / size
-    spread = (square / size - mean * mean).clamp_min(0).sqrt()
-    out = torch.cat([mean, spread], dim=1)
-    row_mean = total.sum(dim=0) / max(n, 1)
-    row_sd = (square.sum(dim=0) / max(n, 1) - row_mean * row_mean).clamp_min(0).sqrt()
-    row_sd = torch.where(row_sd > 0, row_sd, torch.ones_like(row_sd))
-    traces = data.expert[:, :experts].double().mean(dim=0)  # normalised: offline sds
-    return Descriptors(
-        by_episodes=(out - out.mean(dim=0)) / (out.std(dim=0) + 1e-8),
-        by_rows=out / torch.cat([row_sd, row_sd]),
-        offsets=own / size - traces,
-    )
-
-
 def one_mode(mass: Tensor, descriptors: Descriptors) -> Tensor:
     """[Z, E] bool: each skill's episodes of one mode, by their descriptors: the heaviest
     episodes holding MODE_SHARE of its weight, split in two MODE_SPLITS times, the heavier
@@ -271,8 +229,7 @@ def bc_weights(ctx: Context, state: TrainerState, left_out: Tensor | None) -> We
         if focus == HEAVIEST:
             state.episode_mask = heaviest(mass)
         elif focus == MODE:
-            state.episode_mask = one_mode(
-                mass, episode_descriptors(ctx.data, ctx.config.optimiser.chunk_size))
+            state.episode_mask = one_mode(mass, ctx.descriptors)
         else:
             state.episode_mask = torch.ones(mass.shape, dtype=torch.bool)
 

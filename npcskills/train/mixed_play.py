@@ -5,7 +5,8 @@ gait that neither player walks: on HalfCheetah two running players, 68% and 32% 
 skill's weight, gave a policy at 0.57x the expert's speed. The expert-feature means of the
 cloned episodes (``summary.unlike_expert``) cannot see that case, since the blend's mean is
 the expert's. This looks at the episodes themselves: each one's mean and spread of every
-observation and action column (the descriptors ``extraction.focus: mode`` splits on), the
+observation and action column (the descriptors ``extraction.focus: mode`` splits on, made
+once a training: ``two_groups.episode_descriptors``), the
 skill's cloned episodes split in two by the same weighted 2-means, and the two groups'
 centres compared in two units at once:
 
@@ -31,73 +32,26 @@ episodes: 1.14 and 0.19), since an episode's mean position says where it went, n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import Tensor
 
-from npcskills.train.two_groups import MIXED_APART, MIXED_APART_ROWS, MIXED_SHARE, Split, split
-
-
-@dataclass(frozen=True)
-class EpisodeMoments:
-    """Every episode's row count and its sums of ``x - shift`` and ``(x - shift)**2`` over
-    its rows, for every observation column then every action column. ``shift`` is the first
-    row: a constant column sums to exactly 0, so its spread is exactly 0."""
-
-    count: np.ndarray  # [E]
-    shift: np.ndarray  # [C]
-    sums: np.ndarray  # [E, C]
-    squares: np.ndarray  # [E, C]
-
-    @classmethod
-    def empty(cls, count: int, shift: np.ndarray) -> EpisodeMoments:
-        width = len(shift)
-        return cls(np.zeros(count, np.int64), np.asarray(shift, np.float64).copy(),
-                   np.zeros((count, width)), np.zeros((count, width)))
-
-    def means(self) -> np.ndarray:
-        """[E, C] each episode's own mean of every column."""
-        out: np.ndarray = self.shift + self.sums / np.maximum(self.count, 1)[:, None]
-        return out
-
-
-def accumulate(moments: EpisodeMoments, episode: np.ndarray, x: np.ndarray) -> None:
-    """Add one block of rows (``episode`` [B], ``x`` [B, C] float64) in place. ``episode``
-    is nondecreasing (an episode's rows are contiguous, docs/data-formats.md), so the
-    block's episodes are summed with one ``np.add.reduceat``."""
-    if len(episode) == 0:
-        return
-    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
-    which = episode[starts]
-    moved = x - moments.shift
-    moments.count[which] += np.diff(np.r_[starts, len(episode)])
-    moments.sums[which] += np.add.reduceat(moved, starts, axis=0)
-    moments.squares[which] += np.add.reduceat(moved * moved, starts, axis=0)
-
-
-def descriptors(moments: EpisodeMoments) -> tuple[np.ndarray, np.ndarray]:
-    """[E, 2C] each episode's mean and standard deviation of every column, standardised
-    over the episodes, and the same over the offline rows' standard deviation."""
-    size = np.maximum(moments.count, 1)[:, None].astype(np.float64)
-    mean = moments.sums / size
-    spread = np.sqrt(np.clip(moments.squares / size - mean * mean, 0, None))
-    raw = np.concatenate([mean, spread], axis=1)
-    between = raw.std(axis=0, ddof=1 if len(raw) > 1 else 0)
-    by_episodes = (raw - raw.mean(axis=0)) / np.where(between > 0, between, 1.0)
-    rows = max(int(moments.count.sum()), 1)
-    row_mean = moments.sums.sum(axis=0) / rows
-    row_sd = np.sqrt(np.clip(moments.squares.sum(axis=0) / rows - row_mean * row_mean, 0, None))
-    row_sd = np.where(row_sd > 0, row_sd, 1.0)
-    return by_episodes, raw / np.concatenate([row_sd, row_sd])
+from npcskills.train.two_groups import (
+    MIXED_APART,
+    MIXED_APART_ROWS,
+    MIXED_SHARE,
+    Descriptors,
+    Split,
+    split,
+)
 
 
 @torch.no_grad()
-def splits(mass: Tensor, mask: Tensor | None, moments: EpisodeMoments) -> list[Split | None]:
+def splits(mass: Tensor, mask: Tensor | None, descriptors: Descriptors) -> list[Split | None]:
     """Per skill, its cloned episodes (``mask`` [Z, E]; all without a focus) weighted by
-    ``mass`` [Z, E] in two groups, or None for a skill that clones one episode."""
-    by_episodes, by_rows = (torch.from_numpy(d) for d in descriptors(moments))
+    ``mass`` [Z, E] in two groups by their ``descriptors``, or None for a skill that clones
+    one episode."""
+    by_episodes, by_rows = descriptors.by_episodes, descriptors.by_rows
     out: list[Split | None] = []
     for z in range(len(mass)):
         kept = mass[z] > 0 if mask is None else mask[z] & (mass[z] > 0)

@@ -12,6 +12,7 @@ resume between any two steps. Adding a phase: docs/architecture.md, "Add a phase
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 from npcskills.algorithms import Algorithm
@@ -20,6 +21,7 @@ from npcskills.train.estimates import Estimates
 from npcskills.train.multipliers import Multipliers
 from npcskills.train.shaping import Sampler, TrainingData
 from npcskills.train.state import TrainerState
+from npcskills.train.two_groups import Descriptors, episode_descriptors
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,13 @@ class Context:
     read: Estimates
     multipliers: Multipliers
     members: int  # expert members: 1, or one independent SMODICE expert per skill (smodice)
+
+    @cached_property
+    def descriptors(self) -> Descriptors:
+        """Every episode's descriptors, from one pass over the rows made once a training:
+        ``extraction.focus: mode`` splits on them and the summary's mixed-play test reads
+        them (through ``Outcome.descriptors``)."""
+        return episode_descriptors(self.data, self.config.optimiser.chunk_size)
 
 
 class Phase(Protocol):

@@ -21,7 +21,7 @@ from npcskills.train import dice
 from npcskills.train.data import PreparedData
 from npcskills.train.diagnostics import terminal_diagnostics
 from npcskills.train.extraction import kept_figures
-from npcskills.train.mixed_play import EpisodeMoments, accumulate, mixed_play, splits
+from npcskills.train.mixed_play import mixed_play, splits
 from npcskills.train.singling import Singling, indistinct, singling
 from npcskills.train.trainer import Outcome
 from npcskills.train.two_groups import UNLIKE_EXPERT_SD
@@ -148,15 +148,15 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
     eta = out.weights[:, : out.n].exp().numpy()  # [Z, N], the offline rows
     eta /= eta.mean(axis=1, keepdims=True)  # in place: a second [Z, N] is 200 MB at 10M rows
     names, columns = data.expert_features, data.expert_columns
-    means, moments = column_passes(eta, data.dataset.observations, out.episode.numpy(),
-                                   data.dataset.actions)  # [Z, D], [E, D + A]
+    means, episode_totals = column_passes(eta, data.dataset.observations, out.episode.numpy(),
+                                          columns)  # [Z, D], [E, C]
 
     def named(z: int, names: Any, columns: Any) -> dict[str, float]:
         return {name: float(means[z, col]) for name, col in zip(names, columns)}
 
     expert = {name: float(v) for name, v in
               zip(names, data.traces.columns(list(names)).mean(axis=0))}
-    cloned = cloned_episode_means(out, moments.means()[:, columns])
+    cloned = cloned_episode_means(out, episode_totals)
     cloned_means = [dict(zip(names, (float(v) for v in row))) for row in cloned]
     spread = {name: float(data.obs_std[col]) for name, col in zip(names, columns)}
     return {
@@ -166,17 +166,17 @@ def _means(config: TrainConfig, data: PreparedData, out: Outcome) -> dict[str, A
         "expert_traces_means": expert,
         "cloned_expert_feature_means": cloned_means,
         "unlike_expert": unlike_expert(cloned_means, expert, spread, config.epsilon),
-        **_mixed(data, out, moments),
+        **_mixed(data, out),
     }
 
 
-def _mixed(data: PreparedData, out: Outcome, moments: EpisodeMoments) -> dict[str, Any]:
+def _mixed(data: PreparedData, out: Outcome) -> dict[str, Any]:
     """Each skill's cloned episodes in two groups (train/mixed_play.py), and a warning line
     for each skill that clones two kinds of play. Not judged when every skill weighs the
     offline rows uniformly (``bc``): that clones all the data by design."""
-    if out.algorithm.skill_ratios == "uniform":
+    if out.descriptors is None:
         return {"cloned_play_split": None, "mixed_play": []}
-    found = splits(out.episode_mass, out.episode_mask, moments)
+    found = splits(out.episode_mass, out.episode_mask, out.descriptors)
     episode = out.episode.numpy()
     starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
     ids = np.asarray(data.dataset.episode_ids[starts])  # [E] each episode's id in the data
@@ -187,12 +187,14 @@ def _mixed(data: PreparedData, out: Outcome, moments: EpisodeMoments) -> dict[st
     }
 
 
-def cloned_episode_means(out: Outcome, own: np.ndarray) -> np.ndarray:
+def cloned_episode_means(out: Outcome, episode_totals: np.ndarray) -> np.ndarray:
     """[Z, C] the columns of the episodes each skill clones (``out.episode_mask``; all
-    without a focus), from every episode's own means ``own`` [E, C], weighted by its share
-    of the skill's weight. Episode means, not the rows' weighted mean: which players' play a
-    policy copies, not where within their episodes its ratios lean (the runner's lean
-    towards the start, where goal_dx is large)."""
+    without a focus), from their per-episode sums ``episode_totals`` [E, C]: every episode's
+    own mean, weighted by its share of the skill's weight. Episode means, not the rows'
+    weighted mean: which players' play a policy copies, not where within their episodes its
+    ratios lean (the runner's lean towards the start, where goal_dx is large)."""
+    size = np.bincount(out.episode.numpy(), minlength=len(episode_totals)).clip(min=1)
+    own = episode_totals / size[:, None]
     mass = out.episode_mass.numpy()  # [Z, E]
     if out.episode_mask is not None:
         mass = mass * out.episode_mask.numpy()
@@ -241,28 +243,23 @@ def _failure(data: PreparedData, out: Outcome) -> dict[str, Any]:
 
 
 def column_passes(
-    eta: np.ndarray, raw: np.ndarray, episode: np.ndarray, actions: np.ndarray | None = None,
+    eta: np.ndarray, raw: np.ndarray, episode: np.ndarray, columns: np.ndarray,
     chunk: int = 1 << 16,
-) -> tuple[np.ndarray, EpisodeMoments]:
-    """In one pass over ``raw`` (N, D) and ``actions`` (N, A) in row blocks, in float64 (a
-    memory map is read once, in order, never whole): mean_N(eta_z * x[:, d]) for every skill
-    and column, [Z, D], and every episode's moments of every observation column then every
-    action column (``episode`` [N], 0..E-1, nondecreasing)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """In one pass over ``raw`` (N, D) in row blocks, in float64 (a memory map is read once,
+    in order, never whole): mean_N(eta_z * x[:, d]) for every skill and column, [Z, D], and
+    every episode's sum of the ``columns`` (``episode`` [N], 0..E-1), [E, C]."""
     count = int(episode.max()) + 1
     total = np.zeros((eta.shape[0], raw.shape[1]))
-    first = [np.asarray(raw[:1], np.float64)]
-    if actions is not None:
-        first.append(np.asarray(actions[:1], np.float64))
-    moments = EpisodeMoments.empty(count, np.concatenate(first, axis=1)[0])
+    episode_totals = np.zeros((count, len(columns)))
     for start in range(0, len(raw), chunk):
         block = np.asarray(raw[start : start + chunk], dtype=np.float64)
         total += eta[:, start : start + chunk].astype(np.float64) @ block
-        if actions is not None:
-            block = np.concatenate(
-                [block, np.asarray(actions[start : start + chunk], np.float64)], axis=1)
-        accumulate(moments, episode[start : start + chunk], block)
+        for j, col in enumerate(columns):
+            episode_totals[:, j] += np.bincount(episode[start : start + chunk],
+                                                weights=block[:, col], minlength=count)
     means: np.ndarray = total / len(raw)
-    return means, moments
+    return means, episode_totals
 
 
 def ratios_of(out: Outcome) -> rundir.Ratios:

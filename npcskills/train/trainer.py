@@ -31,6 +31,7 @@ from npcskills.train.phase0 import DiscriminatorPhase, ExpertValuePhase
 from npcskills.train.phases import Context, Phase
 from npcskills.train.shaping import Sampler, TrainingData, shape
 from npcskills.train.state import Networks, initial_state
+from npcskills.train.two_groups import Descriptors
 
 __all__ = ["PHASES", "Outcome", "Progress", "SkillTrainer", "StepReport", "TrainingDiverged"]
 
@@ -102,6 +103,7 @@ class Outcome:
     episode_mask: Tensor | None  # [Z, E] the episodes each skill cloned; None: all
     episode: Tensor  # [N] each offline row's episode, 0..E-1 (the mask's columns)
     episode_mass: Tensor  # [Z, E] each skill's share of its weight on every episode
+    descriptors: Descriptors | None  # every episode's (two_groups); None: weights uniform (bc)
 
 
 class SkillTrainer:
@@ -233,6 +235,8 @@ class SkillTrainer:
             rows_left_out=None if self.left_out is None else float(self.left_out.float().mean()),
             stopped=dict(state.stopped), held_out=[list(c) for c in state.held_out],
             episode_mask=state.episode_mask, episode=d.episode, episode_mass=mass,
+            descriptors=(None if self.algorithm.skill_ratios == "uniform"
+                         else self.context.descriptors),
         )
 
     # -- saving --------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
-"""Two groups of episodes: the weighted 2-means that ``extraction.focus: mode`` splits a
-skill's episodes with, and whether the groups are two kinds of play (the bounds of
-:mod:`npcskills.train.mixed_play`'s warning, which the mode focus also acts on)."""
+"""Two groups of episodes: every episode's descriptors, the weighted 2-means that
+``extraction.focus: mode`` splits a skill's episodes with, and whether the groups are two
+kinds of play (the bounds of :mod:`npcskills.train.mixed_play`'s warning, which the mode
+focus also acts on)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+
+from npcskills.train.shaping import TrainingData
 
 UNLIKE_EXPERT_SD = 0.75
 """A skill whose cloned episodes' mean of an expert feature (each episode's own mean,
@@ -86,3 +89,49 @@ def apart(x: Tensor, w: Tensor, side: Tensor) -> float:
     one = (w[side, None] * x[side]).sum(dim=0) / w[side].sum()
     other = (w[~side, None] * x[~side]).sum(dim=0) / w[~side].sum()
     return float((one - other).pow(2).mean().sqrt())
+
+
+@dataclass(frozen=True)
+class Descriptors:
+    """Each episode's mean and standard deviation of its rows' observations and actions,
+    [E, 2 (D + A)] float64, standardised over the episodes (``by_episodes``) and in the
+    rows' standard deviation of each column (``by_rows``); and its mean of every expert
+    feature less the traces' mean, in the offline data's standard deviations (``offsets``
+    [E, X]). Gaits of other cadences or postures differ in these (joint velocities' spread,
+    heights, the actions' range) even where the diversity features do not tell them
+    apart."""
+
+    by_episodes: Tensor
+    by_rows: Tensor
+    offsets: Tensor
+
+
+@torch.no_grad()
+def episode_descriptors(data: TrainingData, chunk: int) -> Descriptors:
+    """:class:`Descriptors` of every episode, in one pass over the rows."""
+    episode, n = data.episode, data.n
+    count = int(episode.max()) + 1
+    width = data.obs.width + data.unit_actions.width
+    total = torch.zeros(count, width, dtype=torch.float64)
+    square = torch.zeros(count, width, dtype=torch.float64)
+    experts = data.expert.shape[1] - (1 if data.absorbing else 0)  # less the flag column
+    own = torch.zeros(count, experts, dtype=torch.float64)
+    for start in range(0, n, chunk):
+        rows = torch.arange(start, min(n, start + chunk))
+        x = torch.cat([data.obs.gather(rows), data.unit_actions.gather(rows)], dim=1).double()
+        total.index_add_(0, episode[rows], x)
+        square.index_add_(0, episode[rows], x * x)
+        own.index_add_(0, episode[rows], data.disc_in.gather(rows)[:, :experts].double())
+    size = torch.bincount(episode, minlength=count).double().clamp_min(1)[:, None]
+    mean = total / size
+    spread = (square / size - mean * mean).clamp_min(0).sqrt()
+    out = torch.cat([mean, spread], dim=1)
+    row_mean = total.sum(dim=0) / max(n, 1)
+    row_sd = (square.sum(dim=0) / max(n, 1) - row_mean * row_mean).clamp_min(0).sqrt()
+    row_sd = torch.where(row_sd > 0, row_sd, torch.ones_like(row_sd))
+    traces = data.expert[:, :experts].double().mean(dim=0)  # normalised: offline sds
+    return Descriptors(
+        by_episodes=(out - out.mean(dim=0)) / (out.std(dim=0) + 1e-8),
+        by_rows=out / torch.cat([row_sd, row_sd]),
+        offsets=own / size - traces,
+    )
